@@ -1,0 +1,49 @@
+# ROS-TMS task management workspace.
+#   make demo   set up if needed, then run the paper's fetch experiments (arrives with the simulation)
+#   make test   set up if needed, then run the whole suite
+#   make setup  apt packages, .venv with pinned PyPI packages, catkin_make (idempotent)
+#   make bench  benchmarks, printed as a table
+SHELL := /bin/bash
+WS := $(CURDIR)
+VENV := $(WS)/.venv
+STAMPS := $(VENV)/.stamps
+CMAKE_ARGS := $(shell grep -v '^\s*\#' catkin_config/cmake_args)
+SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -name CMakeLists.txt -o -type f -name CMakeLists.txt -not -path src/CMakeLists.txt)
+ENV := source catkin_config/env.sh &&
+
+.PHONY: setup test bench demo lint clean
+
+setup: $(STAMPS)/apt $(STAMPS)/pip devel/.tms_built
+
+$(STAMPS)/apt: catkin_config/apt-packages.txt catkin_config/install_apt.sh
+	catkin_config/install_apt.sh
+	@mkdir -p $(STAMPS) && touch $@
+
+$(VENV)/bin/python: $(STAMPS)/apt
+	/usr/bin/python3 -m venv --system-site-packages $(VENV)
+	@touch $@
+
+$(STAMPS)/pip: catkin_config/requirements.txt $(VENV)/bin/python
+	$(VENV)/bin/python -m pip install -q --disable-pip-version-check -r catkin_config/requirements.txt
+	@mkdir -p $(STAMPS) && touch $@
+
+devel/.tms_built: $(SRC_FILES) catkin_config/cmake_args $(STAMPS)/apt
+	env -u PYTHONPATH -u CMAKE_PREFIX_PATH bash -c 'source /opt/ros/*/setup.bash 2>/dev/null; PATH=/usr/bin:$$PATH catkin_make --source src $(CMAKE_ARGS) >build.log 2>&1 || { tail -40 build.log; exit 1; }'
+	@rm -f build.log
+	@touch $@
+
+test: setup
+	$(ENV) python -m pytest tests -p no:cacheprovider -q
+
+bench: setup
+	$(ENV) python tests/bench/bench_ts.py
+
+demo: setup
+	@echo "make demo: the simulated fetch experiments arrive with the simulation issue;"
+	@echo "for now see README.md for running the task scheduler against your own rp_cmd server."
+
+lint: setup
+	$(ENV) ruff check src tests
+
+clean:
+	rm -rf build devel $(VENV) src/CMakeLists.txt

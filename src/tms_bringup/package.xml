@@ -1,0 +1,14 @@
+<?xml version="1.0"?>
+<package format="2">
+  <name>tms_bringup</name>
+  <version>0.1.0</version>
+  <description>Bringup of ROS-TMS: launch files and a Python bringup.</description>
+  <maintainer email="tms@example.org">ROS-TMS task management team</maintainer>
+  <license>BSD</license>
+  <buildtool_depend>catkin</buildtool_depend>
+  <depend>rospy</depend>
+  <depend>roslaunch</depend>
+  <depend>tms_db</depend>
+  <depend>tms_ts</depend>
+  <depend>tms_ur</depend>
+</package>

@@ -1,0 +1,1 @@
+"""Bringup of ROS-TMS: launch files and a Python bringup."""

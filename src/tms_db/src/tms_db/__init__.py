@@ -1,0 +1,1 @@
+"""Database of ROS-TMS: entities, their current and past states, tasks and subtasks, in SQLite."""

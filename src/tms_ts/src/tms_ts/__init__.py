@@ -1,0 +1,1 @@
+"""Task scheduler of ROS-TMS: RPN task strings to SMACH state machines of rp_cmd ServiceStates."""

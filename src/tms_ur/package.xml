@@ -1,0 +1,12 @@
+<?xml version="1.0"?>
+<package format="2">
+  <name>tms_ur</name>
+  <version>0.1.0</version>
+  <description>User request of ROS-TMS: command-line and plain-text task requests.</description>
+  <maintainer email="tms@example.org">ROS-TMS task management team</maintainer>
+  <license>BSD</license>
+  <buildtool_depend>catkin</buildtool_depend>
+  <depend>rospy</depend>
+  <depend>tms_msg_db</depend>
+  <depend>tms_msg_ts</depend>
+</package>

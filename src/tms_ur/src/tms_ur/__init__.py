@@ -1,0 +1,1 @@
+"""User request of ROS-TMS: command-line and plain-text task requests."""
