@@ -1,0 +1,166 @@
+"""The run queue of the task scheduler: priority, then arrival; one run at a time per robot.
+
+Runs for different robots execute concurrently, each in a thread of its own; runs for the same
+robot wait their turn. There is no fixed number of slots, and a finished run always frees its
+robot (the original's worker slots were never freed). ROS-free.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+_log = logging.getLogger("tms_ts.scheduler")
+
+QUEUED, RUNNING, SUCCEEDED, ABORTED, PREEMPTED = (
+    "queued", "running", "succeeded", "aborted", "preempted")
+FINAL_STATES = (SUCCEEDED, ABORTED, PREEMPTED)
+
+
+@dataclass
+class Run:
+    """One accepted task request and its progress."""
+
+    run_id: int
+    task_id: int
+    robot_id: int
+    priority: int = 0
+    task_name: str = ""
+    payload: Any = None          # what the executor needs (tree, names, ...)
+    state: str = QUEUED
+    message: str = ""
+    cancel_requested: bool = False
+    seq: int = 0
+    handle: Any = None           # the executing machine, for cancel
+    done: threading.Event = field(default_factory=threading.Event, repr=False)
+
+
+class Scheduler:
+    """Queues runs and hands each to ``execute(run)`` when its robot is free.
+
+    ``execute`` runs in a fresh thread and returns ``(state, message)`` with state one of
+    succeeded/aborted/preempted; it may raise, which counts as aborted.
+    ``on_change(run)`` is called at every state change (queued, running, final).
+    """
+
+    def __init__(self, execute: Callable[[Run], tuple[str, str]],
+                 on_change: Callable[[Run], None] | None = None) -> None:
+        self._execute = execute
+        self._on_change = on_change or (lambda run: None)
+        self._lock = threading.Lock()
+        self._queues: dict[int, list[tuple[int, int, Run]]] = {}
+        self._busy: dict[int, Run] = {}
+        self._runs: dict[int, Run] = {}
+        self._seq = itertools.count(1)
+        self._ids = itertools.count(1)
+        self._closed = False
+
+    def new_run_id(self) -> int:
+        return next(self._ids)
+
+    def submit(self, run: Run) -> None:
+        """Queue ``run``; it starts at once when its robot is idle."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("scheduler is shutting down")
+            run.seq = next(self._seq)
+            run.state = QUEUED
+            self._runs[run.run_id] = run
+            heapq.heappush(self._queues.setdefault(run.robot_id, []),
+                           (-run.priority, run.seq, run))
+        self._notify(run)
+        self._dispatch(run.robot_id)
+
+    def get(self, run_id: int) -> Run | None:
+        with self._lock:
+            return self._runs.get(run_id)
+
+    def queued_for(self, robot_id: int) -> list[Run]:
+        """The runs waiting for ``robot_id``, in the order they will start."""
+        with self._lock:
+            return [r for _, _, r in sorted(self._queues.get(robot_id, []))]
+
+    def active(self) -> list[Run]:
+        with self._lock:
+            return list(self._busy.values())
+
+    def cancel(self, run_id: int) -> tuple[bool, str]:
+        """Cancel a queued run (it never starts) or preempt a running one."""
+        with self._lock:
+            run = self._runs.get(run_id)
+            if run is None:
+                return False, f"unknown run {run_id}"
+            if run.state in FINAL_STATES:
+                return False, f"run {run_id} already ended: {run.state}"
+            run.cancel_requested = True
+            if run.state == QUEUED:
+                queue = self._queues.get(run.robot_id, [])
+                queue[:] = [e for e in queue if e[2] is not run]
+                heapq.heapify(queue)
+                run.state, run.message = PREEMPTED, "cancelled before it started"
+                run.done.set()
+                handle = None
+            else:
+                handle = run.handle
+        if handle is None and run.state == PREEMPTED:
+            self._notify(run)
+            return True, f"run {run_id} cancelled before it started"
+        if handle is not None:
+            try:
+                handle.request_preempt()
+            except Exception as exc:  # noqa: BLE001 - report, keep serving
+                return False, f"run {run_id}: preempt failed: {exc}"
+        return True, f"run {run_id}: preempt requested"
+
+    def shutdown(self, timeout: float = 5.0) -> None:
+        """Refuse new runs, drop queued ones, preempt running ones and wait (bounded)."""
+        with self._lock:
+            self._closed = True
+            queued = [r for q in self._queues.values() for _, _, r in q]
+            self._queues.clear()
+            running = list(self._busy.values())
+        for run in queued:
+            run.state, run.message = PREEMPTED, "task scheduler shut down"
+            run.done.set()
+            self._notify(run)
+        for run in running:
+            self.cancel(run.run_id)
+        for run in running:
+            run.done.wait(timeout)
+
+    def _dispatch(self, robot_id: int) -> None:
+        with self._lock:
+            if robot_id in self._busy or not self._queues.get(robot_id):
+                return
+            _, _, run = heapq.heappop(self._queues[robot_id])
+            self._busy[robot_id] = run
+            run.state = RUNNING
+        self._notify(run)
+        threading.Thread(target=self._work, args=(run,), name=f"tms_ts_run_{run.run_id}",
+                         daemon=True).start()
+
+    def _work(self, run: Run) -> None:
+        try:
+            state, message = self._execute(run)
+            if state not in FINAL_STATES:
+                state, message = ABORTED, f"executor returned unknown state {state!r}"
+        except Exception as exc:  # noqa: BLE001 - a broken run must still free its robot
+            _log.exception("run %s failed", run.run_id)
+            state, message = ABORTED, f"internal error: {exc}"
+        with self._lock:
+            run.state, run.message = state, message
+            run.handle = None
+            self._busy.pop(run.robot_id, None)
+        run.done.set()
+        self._notify(run)
+        self._dispatch(run.robot_id)
+
+    def _notify(self, run: Run) -> None:
+        try:
+            self._on_change(run)
+        except Exception:  # noqa: BLE001 - observers must not break the queue
+            _log.exception("status callback failed for run %s", run.run_id)

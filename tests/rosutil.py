@@ -1,0 +1,97 @@
+"""Helpers for tests that need ROS: a private master on a free port and nodes started as processes.
+
+Kept out of any package named ``tests`` (standalone-smach installs one into site-packages).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import time
+import xmlrpc.client
+from pathlib import Path
+
+WS = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    """A TCP port on loopback that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def master_up(uri: str) -> bool:
+    try:
+        code, _, _ = xmlrpc.client.ServerProxy(uri).getPid("/tms_pytest_probe")
+        return code == 1
+    except OSError:
+        return False
+
+
+class Master:
+    """A rosmaster (with /rosout) of its own on a free loopback port."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 15.0) -> Master:
+        env = dict(os.environ, ROS_MASTER_URI=self.uri, ROS_HOSTNAME="127.0.0.1")
+        self.proc = subprocess.Popen(
+            ["roscore", "-p", str(self.port)], env=env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if master_up(self.uri):
+                return self
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"roscore on port {self.port} exited with {self.proc.returncode}")
+            time.sleep(0.05)
+        self.stop()
+        raise RuntimeError(f"roscore on port {self.port} did not come up within {timeout} s")
+
+    def stop(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            stop_process(self.proc)
+
+
+def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGINT the process group, then SIGKILL it if it does not end in time."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+
+
+def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
+           log: Path | None = None) -> subprocess.Popen:
+    """Start ``rosrun pkg exe`` as a node in its own process group; private params as _name:=value."""
+    cmd = ["rosrun", pkg, exe, *args]
+    if name:
+        cmd.append(f"__name:={name}")
+    for k, v in (params or {}).items():
+        cmd.append(f"_{k}:={v}")
+    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 - handed to the child
+    return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def wait_for(pred, timeout: float, interval: float = 0.02, what: str = "condition"):
+    """Poll ``pred`` until it returns a truthy value; raise TimeoutError naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = pred()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(interval)
