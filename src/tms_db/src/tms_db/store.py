@@ -1,0 +1,502 @@
+"""The ROS-TMS database in SQLite. ROS-free: records are plain dicts with the Tmsdb field names.
+
+Three tables:
+
+* ``definitions`` -- the static ID table (one row per id: type, name, aliases in ``note``,
+  ``etcdata`` such as a task's subtask string or a furniture's approach poses);
+* ``current`` -- the latest state per (id, sensor);
+* ``history`` -- every data write, in write order, with its time and sensor.
+
+The reader follows the original's conventions, see :meth:`Store.read`.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import sqlite3
+import threading
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+# Tmsdb fields in message order, with their kind.
+FIELD_KINDS: dict[str, type] = {
+    "time": str, "type": str, "id": int, "name": str,
+    "x": float, "y": float, "z": float, "rr": float, "rp": float, "ry": float,
+    "offset_x": float, "offset_y": float, "offset_z": float,
+    "joint": str, "weight": float, "rfid": str, "etcdata": str, "place": int, "extfile": str,
+    "sensor": int, "probability": float, "state": int, "task": str, "note": str, "tag": str,
+}
+FIELDS: tuple[str, ...] = tuple(FIELD_KINDS)
+_DEFAULTS: dict[str, Any] = {k: kind() for k, kind in FIELD_KINDS.items()}
+
+# Entity type per thousand of the id (1xxx persons ... 9xxx subtasks).
+TYPES: dict[int, str] = {
+    1: "person", 2: "robot", 3: "sensor", 4: "structure", 5: "space",
+    6: "furniture", 7: "object", 8: "task", 9: "subtask",
+}
+ID_MIN, ID_MAX = 1000, 9999
+DEFINITION_OFFSET = 100000  # id + 100000 addresses the ID table
+
+# Fields of the state (what changes); a seed row giving one of them also seeds the current state.
+STATE_FIELDS = ("x", "y", "z", "rr", "rp", "ry", "place", "state")
+# Strings a current row borrows from the definition when it has none of its own.
+_INHERITED = ("type", "name", "etcdata", "note", "tag", "rfid", "extfile")
+
+_SQL_TYPE = {str: "TEXT", int: "INTEGER", float: "REAL"}
+_SCHEMA_VERSION = "1"
+
+
+class DbError(ValueError):
+    """A bad query, write or seed file; the message names the field, id or value."""
+
+
+def default_db_path() -> str:
+    """``$ROS_HOME/tms_db.sqlite`` (ROS_HOME defaults to ``~/.ros``)."""
+    home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
+    return os.path.join(home, "tms_db.sqlite")
+
+
+def default_seed_path() -> str:
+    """The package's ``config/seed.yaml``."""
+    # modules live in src/tms_db/src/tms_db/, so the package root is two levels up
+    here = Path(__file__).resolve().parents[2] / "config" / "seed.yaml"
+    if here.is_file():
+        return str(here)
+    try:  # installed layout: ask rospkg where the package is
+        import rospkg
+
+        return os.path.join(rospkg.RosPack().get_path("tms_db"), "config", "seed.yaml")
+    except Exception:  # rospkg missing or package not found: report the source path
+        return str(here)
+
+
+def type_of_id(entity_id: int) -> str:
+    """The entity type an id in 1000..9999 belongs to."""
+    if not ID_MIN <= entity_id <= ID_MAX:
+        raise DbError(f"id {entity_id} out of range {ID_MIN}..{ID_MAX}")
+    return TYPES[entity_id // 1000]
+
+
+def now_iso() -> str:
+    """The current time, ISO 8601 UTC with microseconds."""
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def blank_record(**fields: Any) -> dict[str, Any]:
+    """A record with every Tmsdb field at its default, updated with ``fields``."""
+    rec = dict(_DEFAULTS)
+    rec.update(fields)
+    return rec
+
+
+def aliases(note: str) -> list[str]:
+    """The spoken names in a definition's ``note`` (a ``;``-separated list)."""
+    return [a.strip() for a in (note or "").split(";") if a.strip()]
+
+
+def normalise_name(name: str) -> str:
+    """Case-insensitive form of a name: casefolded, ``_`` as space, spaces collapsed."""
+    return " ".join(name.replace("_", " ").casefold().split())
+
+
+def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
+    """Parse furniture ``etcdata`` ``name;x,y,yaw;name;x,y,yaw`` (m, rad) into {name: pose}."""
+    parts = [p.strip() for p in (etcdata or "").split(";")]
+    while parts and not parts[-1]:
+        parts.pop()  # tolerate a trailing ';' and an empty string
+    if len(parts) % 2:
+        raise DbError(f"approach poses {etcdata!r}: expected name;x,y,yaw pairs, "
+                      f"got {len(parts)} ';'-separated items")
+    poses: dict[str, tuple[float, float, float]] = {}
+    for k in range(0, len(parts), 2):
+        name, text = parts[k], parts[k + 1]
+        if not name:
+            raise DbError(f"approach poses {etcdata!r}: empty robot name at item {k}")
+        values = text.split(",")
+        try:
+            pose = tuple(float(v) for v in values)
+        except ValueError:
+            raise DbError(f"approach poses {etcdata!r}: pose of {name!r} is not numbers: "
+                          f"{text!r}") from None
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise DbError(f"approach poses {etcdata!r}: pose of {name!r} must be 3 finite "
+                          f"numbers x,y,yaw, got {text!r}")
+        poses[name] = pose  # type: ignore[assignment]
+    return poses
+
+
+def format_approach_poses(poses: dict[str, Any]) -> str:
+    """The inverse of :func:`approach_poses` (values rounded to 1e-5 m / rad)."""
+    items = []
+    for name, pose in poses.items():
+        items.append(str(name))
+        items.append(",".join(repr(round(float(v), 5)) for v in pose))
+    return ";".join(items)
+
+
+def check_record(rec: Any, where: str) -> dict[str, Any]:
+    """A full, type-checked copy of ``rec``; raises DbError naming ``where``, field and value."""
+    if not isinstance(rec, dict):
+        raise DbError(f"{where}: not a record (a dict of Tmsdb fields) but {type(rec).__name__}")
+    unknown = sorted(set(rec) - set(FIELDS))
+    if unknown:
+        raise DbError(f"{where}: unknown field(s) {', '.join(unknown)}")
+    out = dict(_DEFAULTS)
+    for name, value in rec.items():
+        kind = FIELD_KINDS[name]
+        if kind is str:
+            if not isinstance(value, str):
+                raise DbError(f"{where}: field {name!r} must be a string, got {value!r}")
+        elif kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise DbError(f"{where}: field {name!r} must be an integer, got {value!r}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise DbError(f"{where}: field {name!r} must be a number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise DbError(f"{where}: field {name!r} = {value!r} is not finite")
+        out[name] = value
+    return out
+
+
+class Store:
+    """The database: an SQLite file in WAL mode, one connection guarded by a lock."""
+
+    def __init__(self, path: str, seed_path: str | None = "", check_same_thread: bool = False):
+        """Open (creating dirs and schema) ``path`` and synchronise it from ``seed_path``.
+
+        ``seed_path`` "" (the default) means the package's seed file, None means no seeding.
+        After the sync ``seed_stats`` holds {"definitions": n, "current": m}.
+        """
+        self.path = str(path) if str(path) == ":memory:" else os.path.expanduser(str(path))
+        if self.path != ":memory:":
+            parent = os.path.dirname(os.path.abspath(self.path))
+            os.makedirs(parent, exist_ok=True)
+        self._lock = threading.RLock()
+        # autocommit mode: transactions are explicit (BEGIN IMMEDIATE ... COMMIT)
+        self._conn: sqlite3.Connection | None = sqlite3.connect(
+            self.path, check_same_thread=check_same_thread, isolation_level=None, timeout=5.0)
+        self._conn.row_factory = sqlite3.Row
+        self._conn.execute("PRAGMA journal_mode=WAL")
+        self._conn.execute("PRAGMA synchronous=NORMAL")
+        self._create_schema()
+        self.seed_path = default_seed_path() if seed_path == "" else seed_path
+        self.seed_stats = {"definitions": 0, "current": 0}
+        if self.seed_path is not None:
+            try:
+                self.seed_stats = self.sync_seed(self.seed_path)
+            except Exception:
+                self.close()
+                raise
+
+    # ----------------------------------------------------------------- setup
+
+    def _create_schema(self) -> None:
+        cols = {k: f"{k} {_SQL_TYPE[kind]} NOT NULL" for k, kind in FIELD_KINDS.items()}
+        rest = ", ".join(v for k, v in cols.items() if k not in ("id", "sensor"))
+        conn = self._db()
+        conn.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+        conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (_SCHEMA_VERSION,))
+        conn.execute(f"CREATE TABLE IF NOT EXISTS definitions (id INTEGER PRIMARY KEY, "
+                     f"sensor INTEGER NOT NULL, {rest})")
+        conn.execute(f"CREATE TABLE IF NOT EXISTS current (id INTEGER NOT NULL, "
+                     f"sensor INTEGER NOT NULL, seq INTEGER NOT NULL, {rest}, "
+                     f"PRIMARY KEY (id, sensor))")
+        conn.execute(f"CREATE TABLE IF NOT EXISTS history (seq INTEGER PRIMARY KEY AUTOINCREMENT, "
+                     f"id INTEGER NOT NULL, sensor INTEGER NOT NULL, {rest})")
+        conn.execute("CREATE INDEX IF NOT EXISTS history_by_id ON history (id, sensor, seq)")
+        conn.execute("CREATE INDEX IF NOT EXISTS current_by_seq ON current (id, seq)")
+
+    def sync_seed(self, seed_path: str) -> dict[str, int]:
+        """Upsert every seed row into the ID table; seed the current state of ids without one."""
+        from tms_db.seed import load_seed
+
+        rows = load_seed(seed_path)
+        with self._lock:
+            conn = self._db()
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                for rec in rows:
+                    self._put_definition(rec["definition"])
+                seeded = 0
+                for rec in rows:
+                    state = rec["state"]
+                    if state is None:
+                        continue
+                    if conn.execute("SELECT 1 FROM current WHERE id = ? LIMIT 1",
+                                    (state["id"],)).fetchone():
+                        continue  # a restart keeps the latest state
+                    where = f"seed {seed_path}: id {state['id']}"
+                    self._check_sensor(state, where)
+                    self._put_data(state)
+                    seeded += 1
+                conn.execute("COMMIT")
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+        return {"definitions": len(rows), "current": seeded}
+
+    def close(self) -> None:
+        """Close the connection; later calls raise DbError."""
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _db(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise DbError(f"the database {self.path} is closed")
+        return self._conn
+
+    # ----------------------------------------------------------------- reading
+
+    def read(self, query: dict[str, Any]) -> list[dict[str, Any]]:
+        """Answer a Tmsdb-like query with the original's conventions.
+
+        id > 100000: the ID-table row of id - 100000; id (+ sensor): current data (every sensor,
+        latest first, if sensor is 0); else name (name or alias, case-insensitive); else type;
+        else place (entities whose current place is ``place``).
+        """
+        q = check_record(query, "query")
+        qid, sensor = q["id"], q["sensor"]
+        if qid > DEFINITION_OFFSET:
+            row = self.definition(qid - DEFINITION_OFFSET, what=f"query id {qid}")
+            return [row] if row else []
+        if qid:
+            return self.current(qid, sensor)
+        if q["name"].strip():
+            return self.by_name(q["name"])
+        if q["type"].strip():
+            return self.by_type(q["type"].strip())
+        if q["place"]:
+            return self.by_place(q["place"])
+        raise DbError("empty query: set id (current data; id + 100000 for the ID table), "
+                      "name, type or place")
+
+    def definition(self, id: int, what: str | None = None) -> dict[str, Any] | None:
+        """The ID-table row of ``id`` (1000..9999), or None."""
+        self._check_id(id, what)
+        with self._lock:
+            row = self._db().execute("SELECT * FROM definitions WHERE id = ?", (id,)).fetchone()
+        return _to_record(row) if row else None
+
+    def current(self, id: int, sensor: int = 0) -> list[dict[str, Any]]:
+        """The current data of ``id``: from ``sensor``, or from every sensor (latest first) if 0."""
+        self._check_id(id)
+        self._check_query_sensor(sensor)
+        sql, args = "SELECT * FROM current WHERE id = ?", [id]
+        if sensor:
+            sql += " AND sensor = ?"
+            args.append(sensor)
+        with self._lock:
+            db = self._db()
+            rows = db.execute(sql + " ORDER BY seq DESC", args).fetchall()
+            defn = db.execute("SELECT * FROM definitions WHERE id = ?", (id,)).fetchone()
+        return [_inherit(_to_record(r), defn) for r in rows]
+
+    def by_name(self, name: str) -> list[dict[str, Any]]:
+        """ID-table rows whose name or an alias matches ``name`` (case-insensitive), merged
+        with the latest current state where there is one."""
+        if not isinstance(name, str) or not name.strip():
+            raise DbError(f"name query {name!r}: name must be a non-empty string")
+        key = normalise_name(name)
+        with self._lock:
+            rows = self._db().execute("SELECT * FROM definitions ORDER BY id").fetchall()
+            hits = [r for r in rows
+                    if key in {normalise_name(n) for n in [r["name"], *aliases(r["note"])]}]
+            return [self._merged(r) for r in hits]
+
+    def by_type(self, type: str) -> list[dict[str, Any]]:
+        """ID-table rows of entity type ``type``, merged with their latest current state."""
+        if type not in TYPES.values():
+            raise DbError(f"unknown type {type!r}; types are {', '.join(TYPES.values())}")
+        with self._lock:
+            rows = self._db().execute(
+                "SELECT * FROM definitions WHERE type = ? ORDER BY id", (type,)).fetchall()
+            return [self._merged(r) for r in rows]
+
+    def by_place(self, place: int) -> list[dict[str, Any]]:
+        """The latest current data of every entity whose latest state has ``place``."""
+        if isinstance(place, bool) or not isinstance(place, int):
+            raise DbError(f"place query {place!r}: place must be an integer id")
+        with self._lock:
+            db = self._db()
+            rows = db.execute(
+                "SELECT c.* FROM current c WHERE c.place = ? AND c.seq = "
+                "(SELECT MAX(seq) FROM current d WHERE d.id = c.id) ORDER BY c.id",
+                (place,)).fetchall()
+            return [_inherit(_to_record(r), self._definition_row(r["id"])) for r in rows]
+
+    def history(self, id: int, sensor: int = 0, limit: int = 100) -> list[dict[str, Any]]:
+        """Past data writes of ``id`` (from ``sensor``, or every sensor if 0), latest first."""
+        self._check_id(id)
+        self._check_query_sensor(sensor)
+        if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+            raise DbError(f"history limit {limit!r} must be a positive integer")
+        sql, args = "SELECT * FROM history WHERE id = ?", [id]
+        if sensor:
+            sql += " AND sensor = ?"
+            args.append(sensor)
+        with self._lock:
+            rows = self._db().execute(sql + " ORDER BY seq DESC LIMIT ?", [*args, limit]).fetchall()
+        return [_to_record(r) for r in rows]
+
+    # ----------------------------------------------------------------- writing
+
+    def write(self, records: list[dict[str, Any]]) -> int:
+        """Validate and store ``records`` atomically (all or nothing); returns how many.
+
+        A record with id + 100000 upserts the ID-table definition of id; any other record is data
+        for (id, sensor): it replaces the current state and is appended to the history.
+        """
+        if not isinstance(records, list | tuple):
+            raise DbError(f"write: expected a list of records, got {type(records).__name__}")
+        with self._lock:
+            conn = self._db()
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                for index, raw in enumerate(records):
+                    rid = raw.get("id") if isinstance(raw, dict) else None
+                    where = f"record {index} (id {rid})" if rid is not None else f"record {index}"
+                    rec = check_record(raw, where)
+                    if rec["id"] > DEFINITION_OFFSET:
+                        rec["id"] -= DEFINITION_OFFSET
+                        self._fill_type(rec, where)
+                        if not rec["name"].strip():
+                            raise DbError(f"{where}: a definition needs a name")
+                        self._put_definition(rec)
+                    else:
+                        self._fill_type(rec, where)
+                        self._check_sensor(rec, where)
+                        defn = self._definition_row(rec["id"])
+                        if not rec["name"] and defn is not None:
+                            rec["name"] = defn["name"]
+                        self._put_data(rec)
+                conn.execute("COMMIT")
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+        return len(records)
+
+    # ----------------------------------------------------------------- internals
+
+    @staticmethod
+    def _check_id(entity_id: Any, what: str | None = None) -> None:
+        label = what or f"id {entity_id!r}"
+        if isinstance(entity_id, bool) or not isinstance(entity_id, int):
+            raise DbError(f"{label} must be an integer")
+        if not ID_MIN <= entity_id <= ID_MAX:
+            lo, hi = ID_MIN + DEFINITION_OFFSET, ID_MAX + DEFINITION_OFFSET
+            raise DbError(f"{label} out of range: use {ID_MIN}..{ID_MAX} for current data, "
+                          f"{lo}..{hi} for the ID table")
+
+    @staticmethod
+    def _check_query_sensor(sensor: Any) -> None:
+        if isinstance(sensor, bool) or not isinstance(sensor, int):
+            raise DbError(f"sensor {sensor!r} must be an integer")
+        if sensor and not 3000 <= sensor <= 3999:
+            raise DbError(f"sensor {sensor} is not a sensor id (0 or 3000..3999)")
+
+    def _fill_type(self, rec: dict[str, Any], where: str) -> None:
+        try:
+            expected = type_of_id(rec["id"])
+        except DbError:
+            raise DbError(f"{where}: field 'id' = {rec['id']} out of range: use {ID_MIN}..{ID_MAX}"
+                          f" for data, {ID_MIN + DEFINITION_OFFSET}..{ID_MAX + DEFINITION_OFFSET}"
+                          f" for a definition") from None
+        if not rec["type"]:
+            rec["type"] = expected
+        elif rec["type"] != expected:
+            raise DbError(f"{where}: field 'type' = {rec['type']!r} does not fit id {rec['id']} "
+                          f"(ids {rec['id'] // 1000}xxx are {expected!r})")
+
+    def _check_sensor(self, rec: dict[str, Any], where: str) -> None:
+        sensor = rec["sensor"]
+        if sensor == 0:
+            return
+        row = None
+        if 3000 <= sensor <= 3999:
+            row = self._db().execute(
+                "SELECT 1 FROM definitions WHERE id = ? AND type = 'sensor'", (sensor,)).fetchone()
+        if row is None:
+            raise DbError(f"{where}: field 'sensor' = {sensor} is not a defined sensor "
+                          f"(0 or the id of a sensor in the ID table)")
+
+    def _definition_row(self, entity_id: int) -> sqlite3.Row | None:
+        return self._db().execute(
+            "SELECT * FROM definitions WHERE id = ?", (entity_id,)).fetchone()
+
+    def _put_definition(self, rec: dict[str, Any]) -> None:
+        cols = ", ".join(FIELDS)
+        marks = ", ".join("?" * len(FIELDS))
+        self._db().execute(f"INSERT OR REPLACE INTO definitions ({cols}) VALUES ({marks})",
+                           [rec[k] for k in FIELDS])
+
+    def _put_data(self, rec: dict[str, Any]) -> None:
+        if not rec["time"]:
+            rec["time"] = now_iso()
+        cols = ", ".join(FIELDS)
+        marks = ", ".join("?" * len(FIELDS))
+        db = self._db()
+        cur = db.execute(f"INSERT INTO history ({cols}) VALUES ({marks})", [rec[k] for k in FIELDS])
+        db.execute(f"INSERT OR REPLACE INTO current (seq, {cols}) VALUES (?, {marks})",
+                   [cur.lastrowid, *(rec[k] for k in FIELDS)])
+
+    def _merged(self, defn: sqlite3.Row) -> dict[str, Any]:
+        """A definition with the state fields of its latest current row, if any."""
+        rec = _to_record(defn)
+        row = self._db().execute("SELECT * FROM current WHERE id = ? ORDER BY seq DESC LIMIT 1",
+                                 (defn["id"],)).fetchone()
+        if row is not None:
+            for k in (*STATE_FIELDS, "time", "sensor", "probability", "joint"):
+                rec[k] = row[k]
+        return rec
+
+
+def _to_record(row: sqlite3.Row) -> dict[str, Any]:
+    return {k: row[k] for k in FIELDS}
+
+
+def _inherit(rec: dict[str, Any], defn: sqlite3.Row | None) -> dict[str, Any]:
+    """Fill a current row's empty descriptive strings from its definition."""
+    if defn is not None:
+        for k in _INHERITED:
+            if not rec[k]:
+                rec[k] = defn[k]
+    return rec
+
+
+# [sign] [factor [*]] pi [/ divisor]
+_PI_RE = re.compile(
+    r"^\s*([+-]?)\s*(\d+(?:\.\d*)?|\.\d+)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
+
+
+def parse_angle(value: Any) -> float:
+    """A number, or a string such as ``pi``, ``-pi/2``, ``3*pi/4``, ``0.5pi`` (radians)."""
+    if isinstance(value, bool):
+        raise ValueError(f"{value!r} is not a number")
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, str):
+        m = _PI_RE.match(value)
+        if m:
+            sign = -1.0 if m.group(1) == "-" else 1.0
+            factor = float(m.group(2)) if m.group(2) else 1.0
+            divisor = float(m.group(3)) if m.group(3) else 1.0
+            if divisor == 0:
+                raise ValueError(f"{value!r} divides by zero")
+            return sign * factor * math.pi / divisor
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    raise ValueError(f"{value!r} is not a number or an expression like pi/2")

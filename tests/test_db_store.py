@@ -1,0 +1,374 @@
+"""tms_db.store without ROS: seed contents, reader conventions, write validation, persistence."""
+from __future__ import annotations
+
+import math
+import sqlite3
+
+import pytest
+
+from tms_db.store import (
+    DbError,
+    Store,
+    approach_poses,
+    default_db_path,
+    default_seed_path,
+    parse_angle,
+)
+
+SPEC_TASKS = {
+    8001: ("get_object", "9001$oid 9002$oid + 9003$uid +"),
+    8002: ("patrol", "9001$rid 9006$oid 9007$oid | +"),
+    8003: ("test_task", "9006$oid 9007$oid |"),
+    8004: ("generate_script_test",
+           "9001$-1$5.5$2.0$-1.5708 9001$-1$2.0$3.0$1.5708 + 9001$-1$5.5$2.0$-1.5708 +"),
+    8005: ("simple_task", "9001$oid +"),
+}
+SUBTASKS = {9001: "move", 9002: "grasp", 9003: "give", 9004: "open", 9005: "close",
+            9006: "random_move", 9007: "sensing"}
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store(str(tmp_path / "db" / "tms.sqlite"))
+    yield s
+    s.close()
+
+
+def pose(rec):
+    return rec["x"], rec["y"], rec["ry"]
+
+
+# ----------------------------------------------------------------- paths and seed contents
+
+def test_default_paths(monkeypatch, tmp_path):
+    monkeypatch.setenv("ROS_HOME", str(tmp_path))
+    assert default_db_path() == str(tmp_path / "tms_db.sqlite")
+    monkeypatch.delenv("ROS_HOME")
+    assert default_db_path().endswith("/.ros/tms_db.sqlite")
+    assert default_seed_path().endswith("src/tms_db/config/seed.yaml")
+
+
+def test_store_creates_dirs_and_uses_wal(tmp_path):
+    path = tmp_path / "a" / "b" / "db.sqlite"
+    with Store(str(path)) as s:
+        assert s.seed_stats["definitions"] > 40
+    conn = sqlite3.connect(path)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")} >= {
+        "definitions", "current", "history"}
+    conn.close()
+
+
+def test_seed_has_every_spec_task_string_exactly(store):
+    for tid, (name, rpn) in SPEC_TASKS.items():
+        row = store.definition(tid)
+        assert row is not None, tid
+        assert (row["type"], row["name"], row["etcdata"]) == ("task", name, rpn)
+    assert {r["id"]: r["name"] for r in store.by_type("subtask")} == SUBTASKS
+
+
+def test_seed_entities_and_types(store):
+    expected = {5001: "space", 3001: "sensor", 3002: "sensor", 3003: "sensor", 3005: "sensor",
+                1001: "person", 2002: "robot", 2006: "robot", 6003: "furniture",
+                6010: "furniture", 6011: "furniture", 7001: "object", 7002: "object",
+                7003: "object", 7004: "object", 7006: "object"}
+    for eid, etype in expected.items():
+        assert store.definition(eid)["type"] == etype, eid
+    assert store.definition(2002)["name"] == "smartpal5_1"
+    assert store.definition(2006)["name"] == "kxp"
+    assert store.definition(1001)["name"] == "person_1"
+    assert store.definition(3001)["name"] == "vicon"
+    furniture = {r["id"] for r in store.by_type("furniture")}
+    assert furniture >= {6001, 6002, 6003, 6004, 6006, 6007, 6008, 6009, 6010, 6011, 6012, 6013,
+                         6014, 6015, 6016, 6019, 6020, 6021}
+    shelf = store.definition(6010)
+    assert pose(shelf) == pytest.approx((4.15, 1.95, math.pi / 2))
+    assert pose(store.definition(6004)) == pytest.approx((6.80, 0.20, math.pi))
+    assert pose(store.definition(6007)) == pytest.approx((4.00, 2.65, -math.pi / 2))
+
+
+def test_seed_approach_poses(store):
+    shelf = store.definition(6010)["etcdata"]
+    assert shelf == "smartpal5_1;4.9,1.65,3.14159;kxp;5.16,1.883,3.14159"
+    big = approach_poses(store.definition(6011)["etcdata"])
+    assert set(big) == {"smartpal5_1", "kxp"}
+    assert big["smartpal5_1"] == pytest.approx((1.90, 3.40, math.pi / 2), abs=1e-4)
+    assert big["kxp"] == pytest.approx((2.10, 3.30, math.pi / 2), abs=1e-4)
+    small = approach_poses(store.definition(6003)["etcdata"])
+    assert list(small) == ["kxp"]
+    assert small["kxp"] == pytest.approx((6.70, 1.90, math.pi / 2), abs=1e-4)
+
+
+def test_seed_objects_placed_on_furniture(store):
+    red = store.current(7001)
+    assert len(red) == 1
+    assert (red[0]["place"], red[0]["state"], red[0]["tag"]) == (6010, 1, "snack;red")
+    for oid in (7002, 7003, 7004, 7006):
+        cur = store.current(oid)[0]
+        assert cur["state"] == 1
+        assert store.definition(cur["place"])["type"] == "furniture", oid
+
+
+def test_seed_aliases_in_note(store):
+    assert store.definition(2002)["note"] == "SmartPalV;SmartPal V;SmartPal;スマートパル"
+    assert store.definition(2006)["note"] == "KXP;ケーエックスピー"
+    assert store.definition(7001)["note"] == "chipstar;chipstar red;チップスター;チップスター赤"
+    assert store.definition(1001)["note"] == "me;I;user;私;わたし;僕"
+    assert store.definition(6010)["note"] == "shelf;棚"
+    assert store.definition(8001)["note"] == "bring;fetch;get;持ってきて;取ってきて;とってきて"
+    assert store.definition(8002)["note"] == "patrol;巡回"
+    assert store.definition(8005)["note"] == "go to;move to;行って"
+
+
+# ----------------------------------------------------------------- reader conventions
+
+def test_read_id_plus_100000_is_the_id_table(store):
+    rows = store.read({"id": 108001})
+    assert len(rows) == 1 and rows[0]["id"] == 8001 and rows[0]["etcdata"] == SPEC_TASKS[8001][1]
+    assert store.read({"id": 108999}) == []
+
+
+def test_read_id_is_current_data_latest_first(store):
+    store.write([{"id": 2002, "sensor": 3001, "x": 1.0, "y": 2.0}])
+    store.write([{"id": 2002, "sensor": 3003, "x": 1.1, "y": 2.1}])
+    rows = store.read({"id": 2002})
+    assert [r["sensor"] for r in rows] == [3003, 3001, 0]  # newest write first, seed last
+    assert rows[0]["name"] == "smartpal5_1" and rows[0]["type"] == "robot"
+    only = store.read({"id": 2002, "sensor": 3001})
+    assert [(r["sensor"], r["x"]) for r in only] == [(3001, 1.0)]
+    assert store.read({"id": 2002, "sensor": 3002}) == []
+
+
+def test_read_by_name_matches_aliases_case_insensitively(store):
+    for spoken in ("SmartPalV", "smartpal v", "SMARTPAL", "スマートパル", "smartpal5_1"):
+        assert [r["id"] for r in store.read({"name": spoken})] == [2002], spoken
+    assert [r["id"] for r in store.read({"name": "ChipStar"})] == [7001]
+    assert [r["id"] for r in store.read({"name": "チップスター赤"})] == [7001]
+    assert [r["id"] for r in store.read({"name": "chipstar red"})] == [7001]
+    assert [r["id"] for r in store.read({"name": "持ってきて"})] == [8001]
+    assert [r["id"] for r in store.read({"name": "私"})] == [1001]
+    assert store.read({"name": "no such thing"}) == []
+
+
+def test_by_name_merges_current_pose(store):
+    store.write([{"id": 2006, "sensor": 3001, "x": 3.0, "y": 1.0, "ry": 0.5}])
+    [kxp] = store.by_name("KXP")
+    assert pose(kxp) == (3.0, 1.0, 0.5)
+    assert kxp["sensor"] == 3001 and kxp["note"] == "KXP;ケーエックスピー"
+    [task] = store.by_name("patrol")  # no state: the plain definition
+    assert task["etcdata"] == SPEC_TASKS[8002][1] and task["time"] == ""
+
+
+def test_read_by_type_and_place(store):
+    robots = store.read({"type": "robot"})
+    assert [r["id"] for r in robots] == [2002, 2006]
+    assert [r["id"] for r in store.read({"place": 6010})] == [7001, 7004]
+    store.write([{"id": 7001, "state": 2, "place": 2002}])  # grasped by SmartPal
+    assert [r["id"] for r in store.read({"place": 6010})] == [7004]
+    assert [r["id"] for r in store.read({"place": 2002})] == [7001]
+
+
+@pytest.mark.parametrize("query, needle", [
+    ({}, "empty query"),
+    ({"id": 42}, "42 out of range"),
+    ({"id": -5}, "-5 out of range"),
+    ({"id": 100000}, "100000 out of range"),
+    ({"id": 100500}, "100500 out of range"),
+    ({"id": 12345}, "12345 out of range"),
+    ({"type": "spaceship"}, "unknown type 'spaceship'"),
+    ({"id": 2002, "sensor": 17}, "sensor 17"),
+    ({"colour": "red"}, "colour"),
+    ({"id": "2002"}, "'id' must be an integer"),
+])
+def test_bad_queries_name_what_is_wrong(store, query, needle):
+    with pytest.raises(DbError) as err:
+        store.read(query)
+    assert needle in str(err.value)
+
+
+# ----------------------------------------------------------------- writing
+
+def test_write_data_updates_current_and_history(store):
+    assert store.write([{"id": 6019, "sensor": 3001, "x": 2.5, "y": 2.0}]) == 1
+    assert store.write([{"id": 6019, "sensor": 3001, "x": 2.6, "y": 2.0,
+                         "time": "2015-06-01T10:00:00Z"}]) == 1
+    cur = store.current(6019, 3001)
+    assert len(cur) == 1 and cur[0]["x"] == 2.6 and cur[0]["time"] == "2015-06-01T10:00:00Z"
+    hist = store.history(6019, 3001)
+    assert [h["x"] for h in hist] == [2.6, 2.5]
+    assert hist[1]["time"].endswith("Z") and hist[1]["time"][:4].isdigit()
+    assert all(h["sensor"] == 3001 for h in hist)
+    all_sensors = store.history(6019)
+    assert [h["sensor"] for h in all_sensors] == [3001, 3001, 0]  # the seed is history too
+    assert len(store.history(6019, limit=1)) == 1
+
+
+def test_definition_write_adds_a_task(store):
+    rpn = "9001$oid 9002$oid + 9003$uid +"
+    store.write([{"id": 108006, "name": "bring_tea", "etcdata": rpn, "note": "tea;お茶持ってきて"}])
+    row = store.definition(8006)
+    assert (row["type"], row["name"], row["etcdata"]) == ("task", "bring_tea", rpn)
+    assert [r["id"] for r in store.by_name("お茶持ってきて")] == [8006]
+    assert store.current(8006) == []  # a definition is not data
+
+
+@pytest.mark.parametrize("record, needle", [
+    ({"id": 2002, "x": float("nan")}, "'x' = nan is not finite"),
+    ({"id": 2002, "ry": float("inf")}, "'ry' = inf is not finite"),
+    ({"id": 2002, "weight": -float("inf")}, "'weight' = -inf"),
+    ({"id": 999}, "'id' = 999 out of range"),
+    ({"id": 10000}, "'id' = 10000 out of range"),
+    ({"id": 0}, "'id' = 0 out of range"),
+    ({"id": 2002, "type": "object"}, "'type' = 'object' does not fit id 2002"),
+    ({"id": 107009, "type": "robot", "name": "cup"}, "'type' = 'robot' does not fit id 7009"),
+    ({"id": 2002, "sensor": 3004}, "'sensor' = 3004 is not a defined sensor"),
+    ({"id": 2002, "sensor": 2006}, "'sensor' = 2006"),
+    ({"id": 2002, "state": 1.5}, "'state' must be an integer"),
+    ({"id": 2002, "place": "6010"}, "'place' must be an integer"),
+    ({"id": 2002, "name": 7}, "'name' must be a string"),
+    ({"id": 2002, "etcdata": None}, "'etcdata' must be a string"),
+    ({"id": 2002, "x": "1.0"}, "'x' must be a number"),
+    ({"id": 2002, "speed": 1.0}, "unknown field(s) speed"),
+    ({"id": 108007, "etcdata": "9001$oid +"}, "definition needs a name"),
+])
+def test_bad_writes_are_rejected_with_a_clear_message(store, record, needle):
+    before = store.history(2002)
+    with pytest.raises(DbError) as err:
+        store.write([record])
+    assert needle in str(err.value)
+    assert "record 0" in str(err.value)
+    assert store.history(2002) == before
+
+
+def test_mixed_batch_is_all_or_nothing(store):
+    before_7001 = store.current(7001)
+    good = {"id": 7001, "state": 2, "place": 2002}
+    new_def = {"id": 107010, "name": "cup"}
+    bad = {"id": 2002, "x": float("nan")}
+    with pytest.raises(DbError) as err:
+        store.write([good, new_def, bad])
+    assert "record 2 (id 2002)" in str(err.value)
+    assert store.current(7001) == before_7001
+    assert store.definition(7010) is None
+    assert len(store.history(7001)) == 1
+    assert store.write([good, new_def]) == 2
+    assert store.current(7001)[0]["place"] == 2002
+    assert store.definition(7010)["type"] == "object"
+
+
+def test_sensor_defined_in_same_batch_is_accepted(store):
+    assert store.write([{"id": 103010, "name": "kinect"}, {"id": 2002, "sensor": 3010}]) == 2
+    assert store.current(2002, 3010)[0]["sensor"] == 3010
+
+
+def test_sql_injection_looking_names_are_stored_literally(store):
+    evil = "x'); DROP TABLE definitions; --"
+    store.write([{"id": 107011, "name": evil, "note": "' OR '1'='1"}])
+    assert store.definition(7011)["name"] == evil
+    assert [r["id"] for r in store.by_name(evil)] == [7011]
+    assert [r["id"] for r in store.by_name("' OR '1'='1")] == [7011]
+    assert store.definition(8001) is not None  # the table is still there
+    assert store.by_name("%") == [] and store.by_name("*") == []
+
+
+# ----------------------------------------------------------------- persistence and seed sync
+
+SMALL_SEED = """
+sensor:
+  - {id: 3001, name: vicon}
+robot:
+  - {id: 2002, name: smartpal5_1, x: 5.5, y: 1.5, ry: pi}
+task:
+  - {id: 8005, name: simple_task, etcdata: "9001$oid +"}
+"""
+
+
+def test_restart_keeps_current_state_and_picks_up_new_seed_rows(tmp_path):
+    db, seed = tmp_path / "tms.sqlite", tmp_path / "seed.yaml"
+    seed.write_text(SMALL_SEED, encoding="utf-8")
+    with Store(str(db), str(seed)) as s:
+        assert s.seed_stats == {"definitions": 3, "current": 1}
+        s.write([{"id": 2002, "sensor": 3001, "x": 1.0, "y": 1.0}])
+        s.write([{"id": 2002, "x": 2.0, "y": 2.0}])  # sensor 0 overwrites the seeded state
+        s.write([{"id": 108009, "name": "user_task", "etcdata": "9006$oid +"}])
+    seed.write_text(SMALL_SEED + '  - {id: 8010, name: new_task, etcdata: "9007$oid +"}\n'
+                    "object:\n  - {id: 7001, name: chipstar_red, place: 6010, state: 1}\n",
+                    encoding="utf-8")
+    with Store(str(db), str(seed)) as s:
+        assert s.seed_stats == {"definitions": 5, "current": 1}  # only 7001 is new
+        assert [(r["sensor"], r["x"]) for r in s.current(2002)] == [(0, 2.0), (3001, 1.0)]
+        assert s.definition(8010)["etcdata"] == "9007$oid +"
+        assert s.definition(8009)["name"] == "user_task"  # a DB-written definition is kept
+        assert s.current(7001)[0]["place"] == 6010
+        assert len(s.history(2002)) == 3
+
+
+def test_seed_wins_for_the_ids_it_lists(tmp_path):
+    db, seed = tmp_path / "tms.sqlite", tmp_path / "seed.yaml"
+    seed.write_text(SMALL_SEED, encoding="utf-8")
+    with Store(str(db), str(seed)) as s:
+        s.write([{"id": 108005, "name": "renamed"}])
+        assert s.definition(8005)["name"] == "renamed"
+    with Store(str(db), str(seed)) as s:
+        assert s.definition(8005)["name"] == "simple_task"
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("robot:\n  - {id: 7001, name: x}\n", "7001 is a object id but sits in section 'robot'"),
+    ("robots:\n  - {id: 2001, name: x}\n", "unknown section 'robots'"),
+    ("robot:\n  - {name: x}\n", "row without 'id'"),
+    ("robot:\n  - {id: 2001}\n", "needs a non-empty 'name'"),
+    ("robot:\n  - {id: 2001, name: x, colour: red}\n", "unknown key(s) colour"),
+    ("robot:\n  - {id: 2001, name: x, ry: half}\n", "field 'ry'"),
+    ("robot:\n  - {id: 2001, name: x, x: .nan}\n", "'x' = nan is not finite"),
+    ("robot:\n  - {id: 2001, name: a}\n  - {id: 2001, name: b}\n", "2001 is defined twice"),
+    ("furniture:\n  - {id: 6001, name: a, approach: {kxp: [1, 2]}}\n", "must be [x, y, yaw]"),
+    ("robot:\n  - {id: 2001, name: a, sensor: 3001, x: 1}\n", "'sensor' = 3001"),
+    ("robot: [\n", "not valid YAML"),
+])
+def test_bad_seed_files_are_reported(tmp_path, text, needle):
+    seed = tmp_path / "seed.yaml"
+    seed.write_text(text, encoding="utf-8")
+    with pytest.raises(DbError) as err:
+        Store(str(tmp_path / "db.sqlite"), str(seed))
+    assert needle in str(err.value)
+    assert str(seed) in str(err.value)
+
+
+def test_missing_seed_file_and_no_seed(tmp_path):
+    with pytest.raises(DbError, match="not found"):
+        Store(str(tmp_path / "db.sqlite"), str(tmp_path / "nope.yaml"))
+    with Store(str(tmp_path / "empty.sqlite"), None) as s:
+        assert s.seed_stats == {"definitions": 0, "current": 0}
+        assert s.definition(8001) is None
+
+
+def test_closed_store_raises(tmp_path):
+    s = Store(str(tmp_path / "db.sqlite"))
+    s.close()
+    with pytest.raises(DbError, match="closed"):
+        s.definition(8001)
+
+
+# ----------------------------------------------------------------- helpers
+
+def test_approach_poses_parser():
+    assert approach_poses("smartpal5_1;4.9,1.65,3.14159;kxp;5.16,1.883,3.14159") == {
+        "smartpal5_1": (4.9, 1.65, 3.14159), "kxp": (5.16, 1.883, 3.14159)}
+    assert approach_poses("") == {}
+    assert approach_poses("kxp;1,2,3;") == {"kxp": (1.0, 2.0, 3.0)}
+    for bad, needle in [("kxp", "pairs"), ("kxp;1,2", "3 finite"), ("kxp;a,b,c", "not numbers"),
+                        ("kxp;1,2,nan", "3 finite"), (";1,2,3", "empty robot name")]:
+        with pytest.raises(DbError) as err:
+            approach_poses(bad)
+        assert needle in str(err.value), bad
+
+
+def test_parse_angle():
+    assert parse_angle("pi") == math.pi
+    assert parse_angle("-pi/2") == -math.pi / 2
+    assert parse_angle("3*pi/4") == pytest.approx(3 * math.pi / 4)
+    assert parse_angle(1) == 1.0 and parse_angle("0.5") == 0.5
+    for bad in ("pie", "pi/0", True, None):
+        with pytest.raises(ValueError):
+            parse_angle(bad)
