@@ -1,0 +1,32 @@
+"""A small paper-era world as plain entity records, for the user-request tests (tms_ur)."""
+from __future__ import annotations
+
+WORLD: list[dict] = [
+    {"id": 1001, "type": "person", "name": "person_1", "note": "me;I;user;私;わたし;僕"},
+    {"id": 1002, "type": "person", "name": "person_2", "note": "Alice;アリス"},
+    {"id": 2002, "type": "robot", "name": "smartpal5_1",
+     "note": "SmartPalV;SmartPal V;SmartPal;スマートパル"},
+    {"id": 2006, "type": "robot", "name": "kxp", "note": "KXP;ケーエックスピー"},
+    {"id": 3001, "type": "sensor", "name": "vicon", "note": "VICON"},
+    {"id": 5001, "type": "space", "name": "room", "note": "experiment room;部屋"},
+    {"id": 6003, "type": "furniture", "name": "small_table", "note": "small table;小さいテーブル",
+     "etcdata": "kxp;6.7,1.9,1.5708"},
+    {"id": 6010, "type": "furniture", "name": "shelf", "note": "shelf;棚",
+     "etcdata": "smartpal5_1;4.9,1.65,3.1416;kxp;5.16,1.883,3.1416"},
+    {"id": 7001, "type": "object", "name": "chipstar_red", "tag": "snack;red",
+     "note": "chipstar;chipstar red;チップスター;チップスター赤"},
+    {"id": 7002, "type": "object", "name": "chipstar_orange", "tag": "snack;orange",
+     "note": "chipstar orange;チップスターオレンジ"},
+    {"id": 7004, "type": "object", "name": "greentea_bottle", "tag": "drink",
+     "note": "green tea;greentea;お茶"},
+    {"id": 8001, "type": "task", "name": "get_object", "etcdata": "9001$oid 9002$oid + 9003$uid +",
+     "note": "bring;fetch;get;持ってきて;取ってきて;とってきて"},
+    {"id": 8002, "type": "task", "name": "patrol", "etcdata": "9001$rid 9006$oid 9007$oid | +",
+     "note": "patrol;巡回"},
+    {"id": 8003, "type": "task", "name": "test_task", "etcdata": "9006$oid 9007$oid |"},
+    {"id": 8005, "type": "task", "name": "simple_task", "etcdata": "9001$oid +",
+     "note": "go to;move to;行って"},
+    {"id": 9001, "type": "subtask", "name": "move"},
+    {"id": 9002, "type": "subtask", "name": "grasp"},
+    {"id": 9003, "type": "subtask", "name": "give"},
+]
