@@ -10,15 +10,20 @@ from __future__ import annotations
 import os
 import threading
 import time
-from pathlib import Path
 
 import rospy
-from tms_msg_ts.msg import SubtaskEvent, TaskScript, TaskStatus
-from tms_msg_ts.srv import (
-    ts_cancel, ts_cancelResponse, ts_req, ts_reqResponse, ts_state_control,
-    ts_state_controlRequest, ts_state_controlResponse)
 
 from tms_db.client import DbClient, DbError, DbUnavailable
+from tms_msg_ts.msg import SubtaskEvent, TaskScript, TaskStatus
+from tms_msg_ts.srv import (
+    ts_cancel,
+    ts_cancelResponse,
+    ts_req,
+    ts_reqResponse,
+    ts_state_control,
+    ts_state_controlRequest,
+    ts_state_controlResponse,
+)
 from tms_ts import service_state
 from tms_ts.executor import Executor
 from tms_ts.prepare import RequestError, prepare
@@ -101,7 +106,7 @@ class TaskSchedulerNode:
     """Wires ROS services and topics to the scheduler, executor and timing control."""
 
     def __init__(self) -> None:
-        route_smach_logs_to_rospy()
+        route_smach_logs_to_rospy(info_as_debug=True)  # per-transition info lines cost ~1 ms
         self.db = DbClient(rospy.get_param("~db_service", "tms_db_reader"),
                            timeout=float(rospy.get_param("~db_timeout", 2.0)))
         self.lookup = DbLookup(self.db)
