@@ -48,7 +48,8 @@ class Master:
             if master_up(self.uri):
                 return self
             if self.proc.poll() is not None:
-                raise RuntimeError(f"roscore on port {self.port} exited with {self.proc.returncode}")
+                raise RuntimeError(
+                    f"roscore on port {self.port} exited with {self.proc.returncode}")
             time.sleep(0.05)
         self.stop()
         raise RuntimeError(f"roscore on port {self.port} did not come up within {timeout} s")
@@ -75,7 +76,7 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
            log: Path | None = None) -> subprocess.Popen:
-    """Start ``rosrun pkg exe`` as a node in its own process group; private params as _name:=value."""
+    """Start ``rosrun pkg exe`` in its own process group; private params as _name:=value."""
     cmd = ["rosrun", pkg, exe, *args]
     if name:
         cmd.append(f"__name:={name}")
