@@ -83,7 +83,8 @@ class TmsSystem:
             wait_for(self._ready, timeout, interval=0.05, what="tms_bringup: ready")
         except TimeoutError:
             self.stop()
-            raise RuntimeError(f"bringup did not come up:\n{self.log.read_text()[-3000:]}")
+            raise RuntimeError(
+                f"bringup did not come up:\n{self.log.read_text()[-3000:]}") from None
         return self
 
     def _ready(self) -> bool:

@@ -85,7 +85,7 @@ def bench_series(rospy, rp: InstantRp, log: StatusLog, task_id: int, reps: int) 
         final = log.final(resp.run_id, timeout=60)
         assert final.state == "succeeded", final.message
         a = list(rp.arrivals)
-        gaps += [b - x for x, b in zip(a, a[1:])]
+        gaps += [b - x for x, b in zip(a, a[1:], strict=False)]
     proxy.close()
     return gaps
 
@@ -118,7 +118,7 @@ def bench_upstream_style_series(rospy, rp: InstantRp, n: int, reps: int) -> list
         rp.arrivals.clear()
         assert sm.execute() == "succeeded"
         a = list(rp.arrivals)
-        gaps += [b - x for x, b in zip(a, a[1:])]
+        gaps += [b - x for x, b in zip(a, a[1:], strict=False)]
     return gaps
 
 
@@ -166,9 +166,14 @@ def main() -> int:
     system = TmsSystem(tmp)
     try:
         system.start()
+        import logging
+
         import rospy
 
+        from tms_ts.smach_compat import route_smach_logs_to_logging
+
         rospy.init_node("tms_bench", anonymous=True, disable_signals=True)
+        route_smach_logs_to_logging(logging.getLogger("smach"))  # not on stdout
         rp = InstantRp(rospy)
         log = StatusLog(rospy)
         log.wait_connected()
@@ -200,7 +205,7 @@ def main() -> int:
     ]
     widths = [max(len(r[i]) for r in rows + [HEADER]) for i in range(5)]
     for row in [HEADER, tuple("-" * w for w in widths), *rows]:
-        print(" | ".join(c.ljust(w) for c, w in zip(row, widths)))
+        print(" | ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
     print(f"\n{len(latency)} requests, {len(ours)} series gaps, {len(original)} script processes; "
           f"{os.cpu_count()} cores")
     return 0

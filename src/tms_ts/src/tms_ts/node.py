@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
+from collections import deque
 
 import rospy
 
@@ -45,13 +47,72 @@ class DbLookup:
         return {int(r.id): r.name for r in self.client.by_type("subtask")}
 
 
+class OrderedPublisher:
+    """Publishes from one background thread, in the order things happened.
+
+    rospy's queued ``publish`` ends with ``time.sleep(0)`` to hand over to its writer thread,
+    about 0.1 ms a message on two cores; four of them a subtask would triple the per-subtask
+    overhead. Here the run's thread only appends to a deque; this thread serialises and writes
+    (a slow subscriber delays only it, never a run); order across topics is kept.
+    """
+
+    COALESCE = 0.002  # s
+
+    def __init__(self) -> None:
+        self._queue: deque = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._loop, name="tms_ts_publisher", daemon=True)
+        self._thread.start()
+
+    def publish(self, pub: rospy.Publisher, cls, stamp: rospy.Time, fields: dict) -> None:
+        with self._cond:
+            self._queue.append((pub, cls, stamp, fields))
+            if len(self._queue) == 1:
+                self._cond.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait()
+                if not self._queue:
+                    return
+            # Let a few messages gather: one wake-up a batch instead of one a message keeps
+            # this thread from taking the GIL between a run's subtasks.
+            time.sleep(self.COALESCE)
+            with self._cond:
+                batch = list(self._queue)
+                self._queue.clear()
+            for pub, cls, stamp, fields in batch:
+                msg = cls(**fields)
+                msg.header.stamp = stamp
+                try:
+                    pub.publish(msg)
+                except rospy.ROSException as exc:  # shutting down: nothing left to tell
+                    rospy.logdebug("publish on %s failed: %s", pub.name, exc)
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Publish what is queued (bounded), then stop."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout)
+
+
 class RosReporter:
     """Publishes a run's status, subtask events and script."""
 
     def __init__(self) -> None:
-        self.status_pub = rospy.Publisher("tms_ts/task_status", TaskStatus, queue_size=1000)
-        self.event_pub = rospy.Publisher("tms_ts/subtask_event", SubtaskEvent, queue_size=1000)
-        self.script_pub = rospy.Publisher("tms_ts/script", TaskScript, queue_size=100)
+        # Synchronous publishers: OrderedPublisher's thread is the queue, so rospy's own
+        # queue thread (and its hand-over) would only add a second hop.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.status_pub = rospy.Publisher("tms_ts/task_status", TaskStatus, queue_size=None)
+            self.event_pub = rospy.Publisher("tms_ts/subtask_event", SubtaskEvent,
+                                             queue_size=None)
+            self.script_pub = rospy.Publisher("tms_ts/script", TaskScript, queue_size=None)
+        self.out = OrderedPublisher()
         self._progress: dict[int, tuple[int, int]] = {}
         self._lock = threading.Lock()
 
@@ -62,33 +123,27 @@ class RosReporter:
                 self._progress.pop(run.run_id, None)
             else:
                 self._progress[run.run_id] = (done, total)
-        msg = TaskStatus(run_id=run.run_id, task_id=run.task_id, task_name=run.task_name,
-                         robot_id=run.robot_id, priority=run.priority, state=state,
-                         active=active, done=done, total=total, message=message)
-        msg.header.stamp = rospy.Time.now()
-        self.status_pub.publish(msg)
+        self.out.publish(self.status_pub, TaskStatus, rospy.Time.now(), dict(
+            run_id=run.run_id, task_id=run.task_id, task_name=run.task_name,
+            robot_id=run.robot_id, priority=run.priority, state=state, active=active,
+            done=done, total=total, message=message))
 
     def changed(self, run: Run) -> None:
         """Scheduler callback: queued, running, or a final state."""
         with self._lock:
             done, total = self._progress.get(run.run_id, (0, _total_of(run)))
-        if run.state in FINAL_STATES and run.state == "succeeded":
-            done = total
         self.status(run, run.state, [], done, total, run.message or run.state)
 
     def event(self, run: Run, label: str, command: int, args: list[float], event: str,
               message: str, duration: float) -> None:
-        msg = SubtaskEvent(run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id,
-                           label=label, subtask_id=command, arg=args, event=event,
-                           message=message, duration=duration)
-        msg.header.stamp = rospy.Time.now()
-        self.event_pub.publish(msg)
+        self.out.publish(self.event_pub, SubtaskEvent, rospy.Time.now(), dict(
+            run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id, label=label,
+            subtask_id=command, arg=args, event=event, message=message, duration=duration))
 
     def script(self, run: Run, text: str, path: str) -> None:
-        msg = TaskScript(run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id,
-                         rpn=run.payload.rpn, script=text, path=path)
-        msg.header.stamp = rospy.Time.now()
-        self.script_pub.publish(msg)
+        self.out.publish(self.script_pub, TaskScript, rospy.Time.now(), dict(
+            run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id,
+            rpn=run.payload.rpn, script=text, path=path))
 
 
 def _total_of(run: Run) -> int:
@@ -186,6 +241,7 @@ class TaskSchedulerNode:
 
     def shutdown(self) -> None:
         self.scheduler.shutdown(timeout=5.0)
+        self.reporter.out.close()
         service_state.close_all_connections()
 
 
