@@ -94,7 +94,6 @@ class Executor:
             run.handle = machine.sm
             if run.cancel_requested:
                 return PREEMPTED, "cancelled before it started"
-            self.reporter.status(run, RUNNING, [], 0, machine.total, "started")
             started = time.monotonic()
             try:
                 outcome = machine.sm.execute()
