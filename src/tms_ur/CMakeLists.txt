@@ -4,6 +4,9 @@ find_package(catkin REQUIRED COMPONENTS rospy tms_msg_db tms_msg_ts)
 catkin_python_setup()
 catkin_package(CATKIN_DEPENDS rospy tms_msg_db tms_msg_ts)
 file(GLOB tms_ur_SCRIPTS ${PROJECT_SOURCE_DIR}/scripts/*)
+# Plain install(), not catkin_install_python(): the latter also writes devel-space wrappers whose
+# shebang is PYTHON_EXECUTABLE (/usr/bin/python3), which bypasses the venv (smach lives there).
+# In the devel space rosrun finds the scripts in scripts/; their shebang is `env python3`.
 if(tms_ur_SCRIPTS)
-  catkin_install_python(PROGRAMS ${tms_ur_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+  install(PROGRAMS ${tms_ur_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 endif()
