@@ -19,11 +19,12 @@ $(STAMPS)/apt: catkin_config/apt-packages.txt catkin_config/install_apt.sh
 	catkin_config/install_apt.sh
 	@mkdir -p $(STAMPS) && touch $@
 
-$(VENV)/bin/python: $(STAMPS)/apt
+# a stamp, not .venv/bin/python: that is a symlink, and make (and touch) would follow it
+$(STAMPS)/venv: $(STAMPS)/apt
 	/usr/bin/python3 -m venv --system-site-packages $(VENV)
 	@touch $@
 
-$(STAMPS)/pip: catkin_config/requirements.txt $(VENV)/bin/python
+$(STAMPS)/pip: catkin_config/requirements.txt $(STAMPS)/venv
 	$(VENV)/bin/python -m pip install -q --disable-pip-version-check -r catkin_config/requirements.txt
 	@mkdir -p $(STAMPS) && touch $@
 
