@@ -1,0 +1,12 @@
+<?xml version="1.0"?>
+<package format="2">
+  <name>tms_msg_rc</name>
+  <version>0.1.0</version>
+  <description>Robot controller interfaces of ROS-TMS: SmartPal V (rc_robot_control), KXP base (pmove) and Katana arm.</description>
+  <maintainer email="tms@example.org">ROS-TMS task management team</maintainer>
+  <license>BSD</license>
+  <buildtool_depend>catkin</buildtool_depend>
+  <build_depend>message_generation</build_depend>
+  <exec_depend>message_runtime</exec_depend>
+  <depend>std_msgs</depend>
+</package>

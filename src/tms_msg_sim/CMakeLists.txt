@@ -1,0 +1,7 @@
+cmake_minimum_required(VERSION 3.0.2)
+project(tms_msg_sim)
+find_package(catkin REQUIRED COMPONENTS message_generation std_msgs geometry_msgs sensor_msgs)
+add_message_files(FILES ObjectState.msg ObjectStates.msg SimStatus.msg )
+add_service_files(FILES Attach.srv Detach.srv Render.srv SetJointTargets.srv )
+generate_messages(DEPENDENCIES std_msgs geometry_msgs sensor_msgs)
+catkin_package(CATKIN_DEPENDS message_runtime std_msgs geometry_msgs sensor_msgs)

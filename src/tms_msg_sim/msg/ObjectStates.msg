@@ -1,0 +1,2 @@
+Header header
+tms_msg_sim/ObjectState[] objects
