@@ -1,0 +1,1 @@
+"""Robot controllers of ROS-TMS (individual layer): SmartPal V and KXP."""

@@ -1,0 +1,297 @@
+"""Thin rospy adapters: the SmartPal V and KXP controller nodes over the simulator bridge.
+
+Each node commands its robot only through ``/R/cmd_vel`` and ``/tms_sim/set_joint_targets`` and
+reads ``/R/odom`` and ``/R/joint_states``. rospy serves every service connection in a thread of
+its own, so a stop sent by another client interrupts a motion in progress.
+
+Parameters (private; times in sim seconds unless marked wall):
+  ~robot (smartpal5_1 / kxp), ~motion_timeout 60, ~pause_timeout 60, ~stall_time 2,
+  ~clock_guard 5 (wall: no odometry/joint states for this long = the simulator is not running),
+  ~call_timeout 5 (wall, one set_joint_targets call), ~max_lin, ~max_ang, ~acc_lin, ~acc_ang,
+  ~pos_tolerance 0.01, ~ang_tolerance 0.01745, ~joint_tolerance 0.01,
+  ~joint_settle_tolerance 0.03 (a joint stopped this close to its target is done), ~arm_speed 0.5,
+  ~gripper_speed 0.5, ~urdf (path of the robot's URDF for joint limits; default: the
+  ``<robot>/robot_description`` parameter, else sim_worlds/robots/<model>.urdf of the workspace),
+  KXP: ~gripper_open, ~gripper_closed (default: the URDF limits of katana_gripper_joint).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from pathlib import Path
+
+import rospy
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from tms_msg_rc.srv import (
+    rc_robot_control,
+    rc_robot_controlResponse,
+    tms_rc_katana,
+    tms_rc_katanaResponse,
+    tms_rc_pmove,
+    tms_rc_pmoveResponse,
+)
+from tms_msg_sim.srv import SetJointTargets, SetJointTargetsRequest
+from tms_rc.joints import JointCommandError, JointGroup, JointLimit, parse_urdf_limits
+from tms_rc.motion import BaseController, BaseLimits, MotionError, Pose2D, Supervision, Twist2D
+from tms_rc.robots import (
+    KATANA_ARM,
+    KATANA_GRIPPER,
+    SMARTPAL_UNITS,
+    UNIT_GRIPPER_L,
+    UNIT_GRIPPER_R,
+    UNIT_NAMES,
+    Kxp,
+    SmartPal5,
+)
+
+SET_JOINT_TARGETS = "/tms_sim/set_joint_targets"
+
+
+class ConfigError(ValueError):
+    """A parameter with a value the node cannot use."""
+
+
+def _num(name: str, default: float, positive: bool = True) -> float:
+    value = rospy.get_param("~" + name, default)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"parameter ~{name} = {value!r} is not a number") from None
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise ConfigError(f"parameter ~{name} = {value!r} must be a positive number")
+    return value
+
+
+def yaw_of(q) -> float:
+    """Yaw of a geometry_msgs Quaternion."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _stamp(header) -> float:
+    t = header.stamp.to_sec()
+    return t if t > 0 else rospy.get_time()
+
+
+def call_bounded(name: str, srv_type, request, timeout: float):
+    """Call a service on a connection of its own; closing it on a deadline bounds a stuck call."""
+    proxy = rospy.ServiceProxy(name, srv_type, persistent=True)
+    timer = threading.Timer(timeout, proxy.close)
+    timer.daemon = True
+    timer.start()
+    try:
+        return proxy.call(request)
+    except rospy.ServiceException as exc:
+        raise JointCommandError(f"{name}: {exc}") from None
+    except Exception as exc:  # a connection closed by the deadline surfaces as various errors
+        if not timer.is_alive():
+            raise JointCommandError(f"{name} did not answer within {timeout:g} s") from None
+        raise JointCommandError(f"{name}: {exc}") from None
+    finally:
+        timer.cancel()
+        proxy.close()
+
+
+class SimLink:
+    """One robot's side of the simulator bridge: cmd_vel out, odometry and joint states in."""
+
+    def __init__(self, robot: str, call_timeout: float) -> None:
+        self.robot = robot
+        self.call_timeout = call_timeout
+        self.base: BaseController | None = None
+        self.groups: list[JointGroup] = []
+        self._pub = rospy.Publisher(f"/{robot}/cmd_vel", Twist, queue_size=5, tcp_nodelay=True)
+
+    def listen(self) -> None:
+        """Subscribe once the base and groups are attached (queue 1: only the newest counts)."""
+        rospy.Subscriber(f"/{self.robot}/odom", Odometry, self._on_odom, queue_size=1,
+                         tcp_nodelay=True)
+        rospy.Subscriber(f"/{self.robot}/joint_states", JointState, self._on_joints,
+                         queue_size=1, tcp_nodelay=True)
+
+    def send_twist(self, tw: Twist2D) -> None:
+        msg = Twist()
+        msg.linear.x, msg.linear.y, msg.angular.z = tw.vx, tw.vy, tw.wz
+        self._pub.publish(msg)
+
+    def send_joints(self, names: list[str], positions: list[float], max_velocity: float) -> None:
+        req = SetJointTargetsRequest(robot=self.robot, names=list(names),
+                                     positions=list(positions), max_velocity=max_velocity)
+        resp = call_bounded(SET_JOINT_TARGETS, SetJointTargets, req, self.call_timeout)
+        if not resp.ok:
+            raise JointCommandError(f"simulator refused the joint targets: {resp.message}")
+
+    def _on_odom(self, msg: Odometry) -> None:
+        p = msg.pose.pose
+        if self.base is not None:
+            self.base.feed(Pose2D(p.position.x, p.position.y, yaw_of(p.orientation)),
+                           _stamp(msg.header))
+
+    def _on_joints(self, msg: JointState) -> None:
+        q = dict(zip(msg.name, msg.position, strict=False))
+        t = _stamp(msg.header)
+        for g in self.groups:
+            g.feed(q, t)
+
+
+def _default_urdf(model: str) -> Path:
+    import rospkg
+
+    return Path(rospkg.RosPack().get_path("tms_rc")).resolve().parents[1] / "sim_worlds" / \
+        "robots" / f"{model}.urdf"
+
+
+def load_limits(robot: str, model: str) -> dict[str, JointLimit]:
+    """Joint limits from ~urdf, /<robot>/robot_description or the workspace's URDF ({} if none)."""
+    path = rospy.get_param("~urdf", "")
+    text = ""
+    source = ""
+    try:
+        if path:
+            text, source = Path(path).read_text(), path
+        elif rospy.has_param(f"/{robot}/robot_description"):
+            text, source = rospy.get_param(f"/{robot}/robot_description"), "robot_description"
+        else:
+            default = _default_urdf(model)
+            if default.is_file():
+                text, source = default.read_text(), str(default)
+    except OSError as exc:
+        raise ConfigError(f"parameter ~urdf: cannot read {path}: {exc}") from None
+    except Exception as exc:  # rospkg could not find the package: no limits, not fatal
+        rospy.logwarn("%s: no URDF found (%s); joint limits are not checked", robot, exc)
+        return {}
+    if not text:
+        rospy.logwarn("%s: no URDF found; joint limits are not checked here", robot)
+        return {}
+    try:
+        limits = parse_urdf_limits(text)
+    except MotionError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    rospy.loginfo("%s: joint limits of %d joints from %s", robot, len(limits), source)
+    return limits
+
+
+def _common(robot: str, holonomic: bool, defaults: BaseLimits
+            ) -> tuple[SimLink, BaseController, Supervision, dict, dict[str, JointLimit]]:
+    sup = Supervision(motion_timeout=_num("motion_timeout", 60.0),
+                      pause_timeout=_num("pause_timeout", 60.0),
+                      stall_time=_num("stall_time", 2.0),
+                      clock_guard=_num("clock_guard", 5.0))
+    limits = BaseLimits(max_lin=_num("max_lin", defaults.max_lin),
+                        max_ang=_num("max_ang", defaults.max_ang),
+                        acc_lin=_num("acc_lin", defaults.acc_lin),
+                        acc_ang=_num("acc_ang", defaults.acc_ang),
+                        pos_tol=_num("pos_tolerance", defaults.pos_tol),
+                        ang_tol=_num("ang_tolerance", defaults.ang_tol))
+    link = SimLink(robot, _num("call_timeout", 5.0))
+    base = BaseController(f"{robot} base", link.send_twist, holonomic, limits, sup)
+    link.base = base
+    joint_kw = {"tolerance": _num("joint_tolerance", 0.01),
+                "settle_tolerance": _num("joint_settle_tolerance", 0.03)}
+    return link, base, sup, joint_kw, load_limits(
+        robot, "smartpal5" if holonomic else "kxp")
+
+
+def _on_shutdown(base: BaseController, groups: list[JointGroup]) -> None:
+    base.stop("the controller is shutting down")
+    for g in groups:
+        g.stop("the controller is shutting down")
+
+
+def run_smartpal5() -> None:
+    """Node smartpal5_controller: service /<robot>/rc_robot_control."""
+    rospy.init_node("smartpal5_controller")
+    try:
+        robot = str(rospy.get_param("~robot", "smartpal5_1"))
+        link, base, sup, jkw, limits = _common(robot, True, BaseLimits(max_lin=0.3, max_ang=0.5))
+        arm_speed, grip_speed = _num("arm_speed", 0.5), _num("gripper_speed", 0.5)
+    except ConfigError as exc:
+        rospy.logfatal("smartpal5_controller: %s", exc)
+        sys.exit(2)
+    groups = {
+        u: JointGroup(f"{robot} {UNIT_NAMES[u]}", joints, link.send_joints, sup, limits=limits,
+                      speed=grip_speed if u in (UNIT_GRIPPER_R, UNIT_GRIPPER_L) else arm_speed,
+                      **jkw)
+        for u, joints in SMARTPAL_UNITS.items()}
+    link.groups = list(groups.values())
+    robot_ctl = SmartPal5(base, groups)
+    link.listen()
+
+    def handle(req):
+        if req.cmd not in (7, 8):  # queries are frequent; commands are worth a line
+            rospy.loginfo("%s rc_robot_control unit %d cmd %d %s", robot, req.unit, req.cmd,
+                          [round(a, 4) for a in req.arg])
+        try:
+            result, val, message = robot_ctl.handle(int(req.unit), int(req.cmd), list(req.arg))
+        except Exception as exc:  # never a traceback to the caller
+            result, val, message = 0, [], f"internal error: {type(exc).__name__}: {exc}"
+        if not result:
+            rospy.logwarn("%s rc_robot_control unit %d cmd %d %s: %s", robot, req.unit, req.cmd,
+                          list(req.arg), message)
+        return rc_robot_controlResponse(result=result, val=val, message=message)
+
+    rospy.Service(f"/{robot}/rc_robot_control", rc_robot_control, handle)
+    rospy.on_shutdown(lambda: _on_shutdown(base, link.groups))
+    rospy.loginfo("smartpal5_controller: serving /%s/rc_robot_control", robot)
+    rospy.spin()
+
+
+def run_kxp() -> None:
+    """Node kxp_controller: services /<robot>/tms_rc_pmove and /<robot>/tms_rc_katana."""
+    rospy.init_node("kxp_controller")
+    try:
+        robot = str(rospy.get_param("~robot", "kxp"))
+        link, base, sup, jkw, limits = _common(robot, False, BaseLimits(max_lin=0.3, max_ang=0.6))
+        arm_speed, grip_speed = _num("arm_speed", 0.5), _num("gripper_speed", 0.5)
+        glim = limits.get(KATANA_GRIPPER[0])
+        g_open = rospy.get_param("~gripper_open", glim.upper if glim else 0.5)
+        g_closed = rospy.get_param("~gripper_closed", glim.lower if glim else 0.0)
+        for label, v in (("gripper_open", g_open), ("gripper_closed", g_closed)):
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"parameter ~{label} = {v!r} is not a finite number")
+    except ConfigError as exc:
+        rospy.logfatal("kxp_controller: %s", exc)
+        sys.exit(2)
+    arm = JointGroup(f"{robot} katana", KATANA_ARM, link.send_joints, sup, limits=limits,
+                     speed=arm_speed, **jkw)
+    gripper = JointGroup(f"{robot} gripper", KATANA_GRIPPER, link.send_joints, sup,
+                         limits=limits, speed=grip_speed, **jkw)
+    link.groups = [arm, gripper]
+    robot_ctl = Kxp(base, arm, gripper, float(g_open), float(g_closed))
+    link.listen()
+
+    def handle_pmove(req):
+        if req.command != 6:
+            rospy.loginfo("%s tms_rc_pmove %d pdist %.4f pangle %.4f", robot, req.command,
+                          req.pdist, req.pangle)
+        try:
+            success, message = robot_ctl.pmove(int(req.command), float(req.pdist),
+                                               float(req.pangle), float(req.w_x),
+                                               float(req.w_y), float(req.w_th))
+        except Exception as exc:
+            success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
+        if not success:
+            rospy.logwarn("%s tms_rc_pmove %d: %s", robot, req.command, message)
+        return tms_rc_pmoveResponse(success=success, message=message)
+
+    def handle_katana(req):
+        if req.command != 4:
+            rospy.loginfo("%s tms_rc_katana %d %s", robot, req.command,
+                          [round(j, 4) for j in req.joints])
+        try:
+            result, val, message = robot_ctl.katana(int(req.command), list(req.joints),
+                                                    float(req.speed))
+        except Exception as exc:
+            result, val, message = 0, [], f"internal error: {type(exc).__name__}: {exc}"
+        if not result:
+            rospy.logwarn("%s tms_rc_katana %d: %s", robot, req.command, message)
+        return tms_rc_katanaResponse(result=result, val=val, message=message)
+
+    rospy.Service(f"/{robot}/tms_rc_pmove", tms_rc_pmove, handle_pmove)
+    rospy.Service(f"/{robot}/tms_rc_katana", tms_rc_katana, handle_katana)
+    rospy.on_shutdown(lambda: _on_shutdown(base, link.groups))
+    rospy.loginfo("kxp_controller: serving /%s/tms_rc_pmove and /%s/tms_rc_katana", robot, robot)
+    rospy.spin()
