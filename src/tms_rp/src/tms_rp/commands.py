@@ -1,0 +1,667 @@
+"""The subtasks of rp_cmd as plain logic over injected interfaces (ROS-free).
+
+:class:`RobotPlanning` executes one command for one robot: 9001 move, 9002 grasp, 9003 give,
+9006 random_move, 9007 sensing (9004 open / 9005 close: no robot here supports them). Everything
+it knows about the room comes from the DB (poses, definitions, where objects are) and the world
+file's static map; it acts only through a :class:`~tms_rp.interfaces.Controller` per robot and
+the simulator's attach/detach. Every failure is an :class:`Outcome` with result 0 and a message
+naming what failed, and the robot is stopped. Commands for different robots may run at the same
+time (one lock per robot); a second command for a busy robot is refused at once.
+"""
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from tms_db.store import DbError
+from tms_rp.goals import Goal, GoalError, entity_id, label, object_furniture, resolve_move
+from tms_rp.grid_map import Disc, GridMap, MapError, Rect, Room
+from tms_rp.handover import handover_candidates
+from tms_rp.ik import ArmIk, IkError, IkSolution, to_base, to_world
+from tms_rp.interfaces import (
+    VICON,
+    Clock,
+    Controller,
+    Db,
+    DbUnavailableError,
+    RcError,
+    Record,
+    Sim,
+    SimError,
+)
+from tms_rp.planner import Footprint, PlanError, Waypoint, path_length, plan_route, wrap
+from tms_rp.robots import (
+    GIVE,
+    GRASP,
+    MOVE,
+    PROFILES,
+    RANDOM_MOVE,
+    SENSING,
+    SUBTASK_NAMES,
+    RobotProfile,
+    UnknownRobot,
+    profile,
+)
+
+__all__ = ["Outcome", "RobotPlanning", "RpConfig", "RpError"]
+
+
+class RpError(RuntimeError):
+    """A subtask failed; the message says why."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What rp_cmd answers."""
+
+    result: int  # 1 ok, 0 failed
+    val: list[float] = field(default_factory=list)
+    message: str = ""
+
+
+@dataclass
+class RpConfig:
+    """Tolerances and motion parameters (m, rad, s of the robots' clock)."""
+
+    pos_tol: float = 0.02
+    yaw_tol: float = math.radians(3.0)
+    max_corrections: int = 6  # final-approach corrections before giving up
+    settle: float = 0.25  # wait after a motion before reading the DB pose
+    settle_step: float = 0.15  # between two reads that must agree
+    settle_timeout: float = 3.0  # give up waiting for the DB pose to stand still
+    pregrasp_back: float = 0.12  # pre-grasp point this far back from the object, along the
+    # hand's approach
+    line_step: float = 0.04  # straight hand motions are cut into IK points this far apart
+    lift: float = 0.05  # lift the object this much after closing the hand
+    attach_distance: float = 0.06  # the sim attaches if the object is this close to the hand
+    backoff: float = 0.30  # a differential robot backs off this much to fix a lateral error
+    random_radius: tuple[float, float] = (0.3, 0.6)  # random_move distance range
+    random_tries: int = 60
+    seed: int = 0
+
+
+@dataclass
+class _Robot:
+    """Per-robot state: profile, controller, its maps and IK, the command lock."""
+
+    profile: RobotProfile
+    controller: Controller | None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    busy_with: str = ""
+    ik: ArmIk | None = None
+    held: int | None = None  # object id held, as far as RP knows
+    rng: random.Random = field(default_factory=random.Random)
+
+
+class RobotPlanning:
+    """rp_cmd's logic. Thread-safe: one command per robot at a time, robots in parallel."""
+
+    def __init__(self, room: Room, db: Db, controllers: Mapping[int, Controller], sim: Sim,
+                 clock: Clock, ik_factory: Callable[[RobotProfile], ArmIk] | None = None,
+                 config: RpConfig | None = None, profiles: Mapping[int, RobotProfile] | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.room, self.db, self.sim, self.clock = room, db, sim, clock
+        self.config = config or RpConfig()
+        self.ik_factory = ik_factory
+        self.log = log or (lambda msg: None)
+        self._profiles = dict(profiles or PROFILES)
+        self._robots: dict[int, _Robot] = {}
+        self._init_lock = threading.Lock()
+        self._base: GridMap | None = None
+        for rid, prof in self._profiles.items():
+            rng = random.Random(self.config.seed * 100003 + rid)
+            self._robots[rid] = _Robot(prof, controllers.get(rid), rng=rng)
+
+    # ----------------------------------------------------------------- entry point
+
+    def execute(self, command: int, robot_id: int, args: Sequence[float]) -> Outcome:
+        """Run one rp_cmd request; never raises."""
+        name = SUBTASK_NAMES.get(command)
+        what = f"{name} ({command})" if name else f"command {command}"
+        try:
+            prof = self._profiles[robot_id] if robot_id in self._profiles else profile(robot_id)
+        except UnknownRobot as exc:
+            return Outcome(0, [], f"{what}: {exc}")
+        robot = self._robots.get(prof.id)
+        if robot is None:
+            return Outcome(0, [], f"{what}: robot {prof.name} ({prof.id}) is not managed by "
+                                  f"this planner")
+        if name is None:
+            known = ", ".join(f"{k} {v}" for k, v in SUBTASK_NAMES.items())
+            return self._refuse(robot, f"unknown command {command} for robot {prof.name} "
+                                       f"(known: {known})")
+        if not prof.can(command):
+            return self._refuse(robot, f"{what} is not supported by robot {prof.name} "
+                                       f"({prof.id})")
+        try:
+            args = [float(a) for a in args]
+        except (TypeError, ValueError):
+            return self._refuse(robot, f"{what}: arguments {list(args)!r} are not numbers")
+        if command == SENSING:  # read-only: runs alongside the robot's other subtasks
+            return self._guard(robot, name, lambda: self._sensing(robot, args), stop=False)
+        if robot.controller is None:
+            return Outcome(0, [], f"{what}: no controller for robot {prof.name}")
+        if not robot.lock.acquire(blocking=False):
+            # not stopped: the robot is doing its current command
+            return Outcome(0, [], f"{what}: robot busy: {prof.name} ({prof.id}) is executing "
+                                  f"{robot.busy_with}")
+        try:
+            robot.busy_with = f"{command} {name}"
+            handler = {MOVE: self._move_cmd, GRASP: self._grasp_cmd, GIVE: self._give_cmd,
+                       RANDOM_MOVE: self._random_move_cmd}[command]
+            return self._guard(robot, name, lambda: handler(robot, args))
+        finally:
+            robot.busy_with = ""
+            robot.lock.release()
+
+    def _refuse(self, robot: _Robot, message: str) -> Outcome:
+        """A request refused before it started: stop the robot unless it is busy with another
+        command (stopping would break that one), answer result 0."""
+        if robot.controller is not None and robot.lock.acquire(blocking=False):
+            try:
+                robot.controller.stop()
+            except Exception as exc:  # report both
+                message += f" (and stopping the robot failed: {exc})"
+            finally:
+                robot.lock.release()
+        self.log(message)
+        return Outcome(0, [], message)
+
+    def _guard(self, robot: _Robot, name: str, body: Callable[[], list[float]],
+               stop: bool = True) -> Outcome:
+        """Run ``body``; on any failure stop the robot and answer result 0 with the reason."""
+        wall0, sim0 = time.monotonic(), self._now()
+        try:
+            val = body()
+        except (GoalError, PlanError, IkError, RcError, SimError, RpError, MapError, DbError,
+                DbUnavailableError, ValueError) as exc:
+            message = f"{name} {robot.profile.name}: {exc}"
+        except Exception as exc:  # a bug must still answer, and stop the robot
+            message = f"{name} {robot.profile.name}: internal error {type(exc).__name__}: {exc}"
+            self.log(traceback.format_exc())
+        else:
+            self.log(f"{name} {robot.profile.name}: ok in {self._now() - sim0:.2f} s sim, "
+                     f"{time.monotonic() - wall0:.2f} s wall")
+            return Outcome(1, val, "")
+        if stop and robot.controller is not None:
+            try:
+                robot.controller.stop()
+            except Exception as exc:  # report both; the first failure is the cause
+                message += f" (and stopping the robot failed: {exc})"
+        self.log(message)
+        return Outcome(0, [], message)
+
+    def _now(self) -> float:
+        try:
+            return float(self.clock.now())
+        except Exception:
+            return 0.0
+
+    # ----------------------------------------------------------------- DB reads
+
+    def robot_pose(self, robot: _Robot) -> tuple[float, float, float]:
+        """The robot's VICON pose from the DB."""
+        rec = self.db.current(robot.profile.id, VICON)
+        if rec is None:
+            raise RpError(f"no VICON pose (sensor {VICON}) of robot {robot.profile.id} in the DB")
+        return (float(rec["x"]), float(rec["y"]), float(rec["ry"]))
+
+    def _settled_pose(self, robot: _Robot) -> tuple[float, float, float]:
+        """The DB pose once it stands still (the sensing node writes at ~10 Hz)."""
+        cfg = self.config
+        self.clock.sleep(cfg.settle)
+        last = self.robot_pose(robot)
+        waited = cfg.settle
+        while waited < cfg.settle_timeout:
+            self.clock.sleep(cfg.settle_step)
+            waited += cfg.settle_step
+            pose = self.robot_pose(robot)
+            if math.dist(pose[:2], last[:2]) < 0.001 and abs(wrap(pose[2] - last[2])) < 0.002:
+                return pose
+            last = pose
+        return last
+
+    def _obstacles(self, robot: _Robot) -> list[Rect | Disc]:
+        """Things that move, where the DB says they are: other robots, people, movable furniture."""
+        shapes: list[Rect | Disc] = []
+        for rec in self._safe_by_type("robot"):
+            rid = int(rec["id"])
+            if rid == robot.profile.id:
+                continue
+            pose = self.db.current(rid, VICON)
+            if pose is None:
+                continue
+            other = self._profiles.get(rid)
+            if other is not None:
+                shapes.append(Rect(pose["x"], pose["y"], pose["ry"], other.length, other.width,
+                                   rid, other.name))
+            else:
+                shapes.append(Disc(pose["x"], pose["y"], 0.4, rid, str(rec.get("name", ""))))
+        for rec in self._safe_by_type("person"):
+            pid = int(rec["id"])
+            pose = self.db.current(pid, VICON) or self.db.current(pid)
+            if pose is not None:
+                shapes.append(Disc(pose["x"], pose["y"], self.room.person_radius, pid,
+                                   str(rec.get("name", ""))))
+        for fid in sorted(self.room.movable):
+            f = self.room.furniture_by_id(fid)
+            pose = self.db.current(fid, VICON) or self.db.current(fid)
+            if f is None:
+                continue
+            if pose is None:
+                shapes.append(f)
+            else:
+                shapes.append(Rect(pose["x"], pose["y"], pose["ry"], f.sx, f.sy, fid, f.name))
+        return shapes
+
+    def _safe_by_type(self, type: str) -> list[Record]:
+        try:
+            return list(self.db.by_type(type))
+        except (DbError, ValueError):
+            return []
+
+    def footprint(self, robot: _Robot) -> Footprint:
+        return Footprint(robot.profile.length, robot.profile.width, robot.profile.margin)
+
+    def grid_for(self, robot: _Robot) -> GridMap:
+        """The room map as this robot sees it, with today's moving obstacles from the DB."""
+        with self._init_lock:
+            if self._base is None:
+                self._base = self.room.grid(0.0, skip=self.room.movable)
+        return self.footprint(robot).grid(self._base.with_shapes(self._obstacles(robot)))
+
+    def _ik(self, robot: _Robot) -> ArmIk:
+        with self._init_lock:
+            if robot.ik is None:
+                if self.ik_factory is None:
+                    raise RpError("no IK available (no robot models loaded)")
+                robot.ik = self.ik_factory(robot.profile)
+        return robot.ik
+
+    def stand_free(self, robot: _Robot, grid: GridMap) -> Callable[[tuple[float, float, float]],
+                                                                    bool]:
+        """Whether the robot may stand at a pose: its footprint fits with the margin and its
+        centre is on the map."""
+        prof = robot.profile
+
+        def free(pose: tuple[float, float, float]) -> bool:
+            return grid.free(pose[0], pose[1]) and grid.footprint_free(
+                *pose, prof.length, prof.width, prof.margin)
+
+        return free
+
+    # ----------------------------------------------------------------- move
+
+    def _move_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
+        grid = self.grid_for(robot)
+        goal = resolve_move(args, robot.profile, self.db, self.stand_free(robot, grid))
+        return list(self.move_to(robot, goal, grid))
+
+    def move_to(self, robot: _Robot, goal: Goal,
+                grid: GridMap | None = None) -> tuple[float, float, float]:
+        """Plan on the grid from the DB pose to ``goal``, follow the route through RC, then
+        correct on the DB pose until within the tolerances. Returns the final DB pose."""
+        prof = robot.profile
+        grid = grid or self.grid_for(robot)
+        start = self._settled_pose(robot)
+        try:
+            route = plan_route(grid, start, goal.pose, self.footprint(robot), prof.holonomic)
+        except PlanError as exc:
+            raise RpError(f"cannot reach the goal, the {goal.what}: {exc}") from None
+        self.log(f"move {prof.name}: to the {goal.what} ({goal.x:.3f}, {goal.y:.3f}, "
+                 f"{goal.yaw:.3f}) in {len(route) - 1} step(s), {path_length(route):.2f} m")
+        pose = start
+        for wp in route[1:]:
+            self._step(robot, pose, wp)
+            pose = self._settled_pose(robot)
+        return self._final_approach(robot, goal, pose, grid)
+
+    def _step(self, robot: _Robot, pose: tuple[float, float, float], wp: Waypoint) -> None:
+        """One route step from ``pose`` (the DB pose): a translation or a turn in place."""
+        ctl = robot.controller
+        assert ctl is not None
+        ex, ey = wp.x - pose[0], wp.y - pose[1]
+        dth = wrap(wp.yaw - pose[2])
+        if robot.profile.holonomic:
+            # the target pose in base_link; residuals of earlier steps are corrected on the way
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            dx, dy = c * ex + s * ey, -s * ex + c * ey
+            if math.hypot(dx, dy) > 1e-3 or abs(dth) > 1e-3:
+                ctl.move_relative(dx, dy, dth)
+            return
+        if wp.kind == "turn":
+            if abs(dth) > 1e-3:
+                ctl.turn(dth)
+            return
+        dist = math.hypot(ex, ey)
+        if dist < 1e-3:
+            return
+        # face the target (a small correction of the planned heading), forward or backward
+        heading = math.atan2(ey, ex)
+        if abs(wrap(heading - wp.yaw)) > math.pi / 2:
+            heading, dist = wrap(heading + math.pi), -dist
+        turn = wrap(heading - pose[2])
+        if abs(turn) > math.radians(0.5) and abs(dist) > 0.05:
+            ctl.turn(turn)
+        ctl.drive(dist)
+
+    def _final_approach(self, robot: _Robot, goal: Goal, pose: tuple[float, float, float],
+                        grid: GridMap) -> tuple[float, float, float]:
+        cfg = self.config
+        ctl = robot.controller
+        assert ctl is not None
+        fp = self.footprint(robot)
+        for attempt in range(cfg.max_corrections + 1):
+            ex, ey = goal.x - pose[0], goal.y - pose[1]
+            eth = wrap(goal.yaw - pose[2])
+            if math.hypot(ex, ey) <= cfg.pos_tol and abs(eth) <= cfg.yaw_tol:
+                return pose
+            if attempt == cfg.max_corrections:
+                break
+            if robot.profile.holonomic:
+                c, s = math.cos(pose[2]), math.sin(pose[2])
+                ctl.move_relative(c * ex + s * ey, -s * ex + c * ey, eth)
+                pose = self._settled_pose(robot)
+                continue
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            along, side = c * ex + s * ey, -s * ex + c * ey
+            if abs(side) <= cfg.pos_tol * 0.5:
+                # on the line: drive along the heading, then turn
+                if abs(along) > cfg.pos_tol * 0.25:
+                    ctl.drive(along)
+                if abs(eth) > cfg.yaw_tol * 0.3:
+                    ctl.turn(eth)
+                pose = self._settled_pose(robot)
+                continue
+            # off the line: a small turn-drive-turn route (checked on the map), or a back-off
+            try:
+                route = plan_route(grid, pose, goal.pose, fp, False)
+            except PlanError as exc:
+                raise RpError(f"cannot correct the final approach to the {goal.what}: {exc}"
+                              ) from None
+            if len(route) > 4 or abs(along) < 0.05:
+                self._backoff(robot, pose, grid)
+                pose = self._settled_pose(robot)
+                route = [Waypoint(*pose), Waypoint(goal.x, goal.y, math.atan2(
+                    goal.y - pose[1], goal.x - pose[0])), Waypoint(*goal.pose, "turn")]
+            for wp in route[1:]:
+                self._step(robot, pose, wp)
+                pose = self._settled_pose(robot)
+        d = math.hypot(goal.x - pose[0], goal.y - pose[1])
+        e = math.degrees(abs(wrap(goal.yaw - pose[2])))
+        raise RpError(f"did not arrive at the {goal.what} within {cfg.pos_tol * 100:.0f} cm and "
+                      f"{math.degrees(cfg.yaw_tol):.0f} deg after {cfg.max_corrections} "
+                      f"corrections: at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f}), "
+                      f"{d * 100:.1f} cm and {e:.1f} deg off")
+
+    def _backoff(self, robot: _Robot, pose: tuple[float, float, float], grid: GridMap) -> None:
+        """Drive straight back (if that is free) so a lateral error becomes a small angle."""
+        ctl = robot.controller
+        assert ctl is not None
+        prof = robot.profile
+        back = self.config.backoff
+        bx, by = pose[0] - back * math.cos(pose[2]), pose[1] - back * math.sin(pose[2])
+        if grid.sweep_free(pose[:2], (bx, by), pose[2], prof.length, prof.width, 0.005):
+            ctl.drive(-back)
+
+    # ----------------------------------------------------------------- random move
+
+    def _random_move_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
+        grid = self.grid_for(robot)
+        start = self._settled_pose(robot)
+        lo, hi = self.config.random_radius
+        free = self.stand_free(robot, grid)
+        fp = self.footprint(robot)
+        for _ in range(self.config.random_tries):
+            r = robot.rng.uniform(lo, hi)
+            a = robot.rng.uniform(-math.pi, math.pi)
+            yaw = wrap(start[2] + robot.rng.uniform(-math.pi / 4, math.pi / 4))
+            pose = (start[0] + r * math.cos(a), start[1] + r * math.sin(a), yaw)
+            if not free(pose):
+                continue
+            try:
+                plan_route(grid, start, pose, fp, robot.profile.holonomic)
+            except PlanError:
+                continue
+            goal = Goal(*pose, f"random pose ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})")
+            return list(self.move_to(robot, goal, grid))
+        raise RpError(f"no free reachable pose within {hi:.1f} m of ({start[0]:.2f}, "
+                      f"{start[1]:.2f}) after {self.config.random_tries} tries")
+
+    # ----------------------------------------------------------------- sensing
+
+    def _sensing(self, robot: _Robot, args: list[float]) -> list[float]:
+        """val = x, y, z, yaw of each argument id from the DB (the robot's own pose if none)."""
+        ids = [entity_id(a, i, "9007") for i, a in enumerate(args)] or [robot.profile.id]
+        val: list[float] = []
+        for eid in ids:
+            rec = self.db.current(eid, VICON) or self.db.current(eid)
+            if rec is None:
+                if self.db.definition(eid) is None:
+                    raise RpError(f"unknown id {eid}: not in the DB's ID table")
+                raise RpError(f"no current data of {eid} in the DB")
+            val += [float(rec["x"]), float(rec["y"]), float(rec["z"]), float(rec["ry"])]
+        return val
+
+    # ----------------------------------------------------------------- arm helpers
+
+    def _solve(self, robot: _Robot, world_point: Sequence[float], base: Sequence[float],
+               what: str, approach: Sequence[float] | None = None,
+               quick: bool = False) -> IkSolution:
+        """IK for a world point from the robot's base pose; ``approach`` (world direction) for
+        the hand's pointing, kept level. ``quick``: from the last solution only (a point next to
+        it), restarting only if that fails. RpError if the hand cannot get within tolerance."""
+        ik = self._ik(robot)
+        target = to_base(base, world_point)
+        axis = None
+        if approach is not None:
+            c, s = math.cos(base[2]), math.sin(base[2])
+            axis = (c * approach[0] + s * approach[1], -s * approach[0] + c * approach[1],
+                    approach[2])
+        level = robot.profile.hand_y_sign if axis is not None else False
+        sol = None
+        if quick:
+            last = ik.last
+            fixed = {j: last[j] for j in robot.profile.line_locked}
+            sol = ik.solve(target, approach=axis, level=level, restarts=0, fixed=fixed)
+            if fixed and not sol.ok:
+                sol = ik.solve(target, approach=axis, level=level, restarts=0)
+        if sol is None or not sol.ok or sol.extra.get("orientation_error", 0.0) > 0.15:
+            full = ik.solve(target, approach=axis, level=level)
+            if sol is None or not sol.ok or (full.ok and full.extra.get(
+                    "orientation_error", 0.0) < sol.extra.get("orientation_error", 0.0)):
+                sol = full
+        if not sol.ok:
+            raise RpError(f"{what} at ({world_point[0]:.3f}, {world_point[1]:.3f}, "
+                          f"{world_point[2]:.3f}) is unreachable for {robot.profile.name}'s arm: "
+                          f"the hand gets no closer than {sol.error * 100:.1f} cm")
+        return sol
+
+    def _line(self, robot: _Robot, base: Sequence[float], p0: Sequence[float],
+              p1: Sequence[float], what: str, axis: Sequence[float] | None,
+              axis0: Sequence[float] | None = None, coarse: bool = False) -> list[IkSolution]:
+        """IK solutions along the straight line p0 -> p1 (every ``line_step``, p1 included), so
+        the hand follows the line instead of the arc a single joint move would take. With
+        ``axis0`` the hand's pointing turns gradually from ``axis0`` to ``axis``. ``coarse``:
+        longer steps, for motions in the open (to and from the carry pose)."""
+        step = self.config.line_step * (2.5 if coarse else 1.0)
+        n = max(1, int(math.ceil(math.dist(p0, p1) / step)))
+        out = []
+        for k in range(1, n + 1):
+            f = k / n
+            p = tuple(a + (b - a) * f for a, b in zip(p0, p1, strict=True))
+            ax = axis
+            if axis is not None and axis0 is not None:
+                v = [a0 + (a1 - a0) * f for a0, a1 in zip(axis0, axis, strict=True)]
+                norm = math.sqrt(sum(c * c for c in v))
+                ax = tuple(c / norm for c in v) if norm > 1e-6 else axis
+            out.append(self._solve(robot, p, base, what, ax, quick=True))
+        return out
+
+    def _carry(self, robot: _Robot) -> dict[str, float]:
+        """Joints holding the hand at the profile's carry point (else the profile's home)."""
+        sol = self._ik(robot).solve(robot.profile.carry_point, approach=(1.0, 0.0, 0.0),
+                                    level=True)
+        if sol.ok:
+            return sol.joints
+        if robot.profile.arm_home:
+            return dict(robot.profile.arm_home)
+        raise RpError(f"the carry pose {robot.profile.carry_point} is unreachable for "
+                      f"{robot.profile.name}'s arm")
+
+    # ----------------------------------------------------------------- grasp
+
+    def _one_id(self, args: list[float], command: str, kind: int, what: str) -> int:
+        if len(args) != 1:
+            raise RpError(f"{command}: expected one {what} id, got {len(args)} arguments")
+        eid = entity_id(args[0], 0, command)
+        if eid // 1000 != kind:
+            raise RpError(f"{command}: {eid} is not {what} id ({kind}xxx)")
+        return eid
+
+    def _grasp_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
+        cfg = self.config
+        prof = robot.profile
+        ctl = robot.controller
+        assert ctl is not None
+        oid = self._one_id(args, "9002 grasp", 7, "an object")
+        if robot.held is not None:
+            raise RpError(f"already holding object {robot.held}")
+        fid, rec = object_furniture(self.db, oid)  # unknown / not placed -> GoalError
+        odefn = self.db.definition(oid) or {}
+        oname = str(odefn.get("name") or rec.get("name") or "")
+        obj = (float(rec["x"]), float(rec["y"]), float(rec["z"]))
+        base = self.robot_pose(robot)
+        if math.dist(obj[:2], base[:2]) > 1.5:
+            raise RpError(f"object {label(odefn, oid)} at ({obj[0]:.2f}, {obj[1]:.2f}) is "
+                          f"{math.dist(obj[:2], base[:2]):.2f} m away: move to it first")
+        # approach: horizontal from the robot toward the object, tilted down by the profile's
+        # pitch; the pre-grasp point is back along it
+        bx, by = obj[0] - base[0], obj[1] - base[1]
+        n = math.hypot(bx, by) or 1.0
+        cp, sp = math.cos(prof.grasp_pitch), math.sin(prof.grasp_pitch)
+        axis = (cp * bx / n, cp * by / n, -sp)
+        # the hand origin beside the object's axis, away from the fixed finger
+        side = (-by / n * prof.hand_y_sign, bx / n * prof.hand_y_sign)  # z x approach, signed
+        obj = (obj[0] + prof.finger_offset * side[0], obj[1] + prof.finger_offset * side[1],
+               obj[2])
+        back = cfg.pregrasp_back
+        pre = (obj[0] - back * axis[0], obj[1] - back * axis[1], obj[2] - back * axis[2])
+        lifted = (obj[0], obj[1], obj[2] + cfg.lift)
+        retract = (pre[0], pre[1], pre[2] + cfg.lift)
+        ready = to_world(base, prof.carry_point)
+        what = f"object {label(odefn, oid)}"
+        self._solve(robot, obj, base, what, axis)  # reachable at all? (clear message if not)
+        self._solve(robot, pre, base, "the pre-grasp point", axis)
+        # every hand motion near furniture is a straight line: ready -> pre-grasp -> object,
+        # and back out: lift, retract, ready (the carry pose)
+        ready_s = self._carry(robot)
+        forward = (math.cos(base[2]), math.sin(base[2]), 0.0)  # the carry pose's pointing
+        to_pre = self._line(robot, base, ready, pre, "the pre-grasp point", axis, forward,
+                            coarse=True)
+        approach = self._line(robot, base, pre, obj, what, axis)
+        out = (self._line(robot, base, obj, lifted, "the lift point", axis)
+               + self._line(robot, base, lifted, retract, "the retract point", axis)
+               + self._line(robot, base, retract, ready, "the carry point", forward, axis,
+                            coarse=True))
+        ctl.gripper(True)
+        ctl.arm(ready_s)
+        for sol in (*to_pre, *approach):
+            ctl.arm(sol.joints)
+        ctl.gripper(False)
+        self.sim.attach(prof.name, prof.hand_link, oname, cfg.attach_distance)
+        robot.held = oid
+        for sol in out:
+            ctl.arm(sol.joints)
+        carry = out[-1].joints
+        hand = to_world(base, self._ik(robot).forward(carry))
+        self.db.write([{"id": oid, "x": hand[0], "y": hand[1], "z": hand[2], "place": prof.id,
+                        "state": 2, "name": oname}])
+        self.log(f"grasp {prof.name}: holding {label(odefn, oid)} taken from furniture {fid}")
+        return list(hand)
+
+    # ----------------------------------------------------------------- give
+
+    def _held_object(self, robot: _Robot) -> int:
+        if robot.held is not None:
+            return robot.held
+        for rec in self._safe_by_type("object"):
+            if int(rec.get("place", 0)) == robot.profile.id and int(rec.get("state", 0)) == 2:
+                robot.held = int(rec["id"])
+                return robot.held
+        raise RpError(f"{robot.profile.name} holds no object to give")
+
+    def _give_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
+        prof = robot.profile
+        ctl = robot.controller
+        assert ctl is not None
+        uid = self._one_id(args, "9003 give", 1, "a person")
+        pdefn = self.db.definition(uid)
+        if pdefn is None:
+            raise RpError(f"unknown person id {uid}: not in the DB's ID table")
+        oid = self._held_object(robot)
+        odefn = self.db.definition(oid) or {}
+        grid = self.grid_for(robot)
+        goal = resolve_move([uid], prof, self.db, self.stand_free(robot, grid))
+        base = self.move_to(robot, goal, grid)
+        person_rec = self.db.current(uid, VICON) or self.db.current(uid)
+        if person_rec is None:
+            raise RpError(f"no pose of person {label(pdefn, uid)} in the DB")
+        person_xy = (float(person_rec["x"]), float(person_rec["y"]))
+        ik = self._ik(robot)
+        chosen = None
+        best = math.inf
+        # the hand points at the person, level (the wrist stays on the robot's side)
+        bx, by = person_xy[0] - base[0], person_xy[1] - base[1]
+        n = math.hypot(bx, by) or 1.0
+        axis_w = (bx / n, by / n, 0.0)
+        c, s = math.cos(base[2]), math.sin(base[2])
+        axis = (c * axis_w[0] + s * axis_w[1], -s * axis_w[0] + c * axis_w[1], 0.0)
+        for point in handover_candidates(base, person_xy, prof.handover_height):
+            sol = ik.solve(to_base(base, point), approach=axis, level=True, restarts=2)
+            if sol.ok:
+                chosen = (point, sol)
+                break
+            best = min(best, sol.error)
+        if chosen is None:
+            raise RpError(f"no hand-over point in front of person {label(pdefn, uid)} is "
+                          f"reachable for {prof.name}'s arm (closest miss {best * 100:.1f} cm)")
+        point, _ = chosen
+        carry = to_world(base, robot.profile.carry_point)
+        there = self._line(robot, base, carry, point, "the hand-over point", axis_w, coarse=True)
+        for sol in there:
+            ctl.arm(sol.joints)
+        self.sim.detach(str(odefn.get("name") or ""), str(pdefn.get("name") or ""))
+        robot.held = None
+        ctl.gripper(True)
+        for sol in self._line(robot, base, point, carry, "the carry point", axis_w, coarse=True):
+            ctl.arm(sol.joints)
+        self.db.write([{"id": oid, "x": point[0], "y": point[1], "z": point[2], "place": uid,
+                        "state": 1, "name": str(odefn.get("name") or "")}])
+        self.log(f"give {prof.name}: handed {label(odefn, oid)} to {label(pdefn, uid)} at "
+                 f"({point[0]:.3f}, {point[1]:.3f}, {point[2]:.3f})")
+        return list(point)
+
+    # ----------------------------------------------------------------- teardown
+
+    def preload(self) -> list[str]:
+        """Load every robot's IK now (not during its first grasp); the problems, if any."""
+        problems = []
+        for robot in self._robots.values():
+            try:
+                self._ik(robot)
+            except Exception as exc:  # reported; a grasp will report it again
+                problems.append(f"{robot.profile.name}: {exc}")
+        return problems
+
+    def close(self) -> None:
+        """Release the IK clients."""
+        for robot in self._robots.values():
+            if robot.ik is not None:
+                robot.ik.close()
+                robot.ik = None

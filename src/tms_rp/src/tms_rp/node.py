@@ -1,0 +1,373 @@
+"""Thin rospy adapters of robot planning: the ``rp_cmd`` service over :class:`RobotPlanning`.
+
+The interfaces of :mod:`tms_rp.interfaces` over ROS: the DB through ``tms_db_reader`` (reads)
+and ``tms_db_data`` (writes, confirmed by reading back), SmartPal V through
+``/<robot>/rc_robot_control``, KXP through ``/<robot>/tms_rc_pmove`` and
+``/<robot>/tms_rc_katana``, the simulator's ``/tms_sim/attach`` and ``/tms_sim/detach``, and
+time from rospy (sim time under the simulator).
+
+Parameters: ~world (world file, default sim_worlds/worlds/tms_room.yaml), ~seed (0),
+~rc_timeout (wall s per RC call, 300), ~db_timeout (s, 2), ~pos_tol (m, 0.02), ~yaw_tol
+(rad, 3 degrees), ~max_corrections (6).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import rospy
+
+from tms_db.client import DbClient, DbUnavailable, to_record
+from tms_db.store import blank_record
+from tms_msg_db.msg import Tmsdb, TmsdbStamped
+from tms_msg_rc.srv import rc_robot_control, tms_rc_katana, tms_rc_pmove
+from tms_msg_rp.srv import rp_cmd, rp_cmdResponse
+from tms_msg_sim.srv import Attach, Detach
+from tms_rp.commands import RobotPlanning, RpConfig
+from tms_rp.grid_map import load_room
+from tms_rp.ik import ArmIk
+from tms_rp.interfaces import DbUnavailableError, RcError, Record, SimError
+from tms_rp.robots import PROFILES, RobotProfile
+
+SMARTPAL_GRIPPER_OPEN = 0.8  # rad; the URDF allows 0 (closed) .. 1
+
+
+def call_bounded(service: str, srv_type: Any, request: Any, timeout: float) -> Any:
+    """Call a service on a fresh connection (so a stop can run beside a motion), bounded in wall
+    time; RuntimeError naming the service on any failure."""
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["response"] = rospy.ServiceProxy(service, srv_type)(request)
+        except Exception as exc:  # reported to the caller below
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, name=f"call {service}", daemon=True)
+    worker.start()
+    worker.join(timeout)
+    if worker.is_alive():
+        raise RuntimeError(f"{service}: no answer within {timeout:g} s")
+    if "error" in box:
+        raise RuntimeError(f"{service}: {box['error']}")
+    return box["response"]
+
+
+class RosDb:
+    """The Db interface over tms_db_reader and tms_db_data."""
+
+    def __init__(self, timeout: float = 2.0, confirm_timeout: float = 3.0) -> None:
+        self.client = DbClient(timeout=timeout)
+        self.pub = rospy.Publisher("tms_db_data", TmsdbStamped, queue_size=10)
+        self.confirm_timeout = confirm_timeout
+
+    def _read(self, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except DbUnavailable as exc:
+            raise DbUnavailableError(f"database: {exc}") from None
+
+    def definition(self, id: int) -> Record | None:
+        row = self._read(lambda: self.client.definition(int(id)))
+        return to_record(row) if row is not None else None
+
+    def current(self, id: int, sensor: int = 0) -> Record | None:
+        row = self._read(lambda: self.client.current(int(id), int(sensor)))
+        return to_record(row) if row is not None else None
+
+    def by_type(self, type: str) -> list[Record]:
+        return [to_record(r) for r in self._read(lambda: self.client.by_type(type))]
+
+    def write(self, records: Sequence[Record]) -> None:
+        """Publish the records and wait (bounded) until the DB shows them."""
+        msg = TmsdbStamped()
+        msg.header.stamp = rospy.Time.now()
+        msg.tmsdb = [Tmsdb(**blank_record(**r)) for r in records]
+        deadline = time.monotonic() + self.confirm_timeout
+        while self.pub.get_num_connections() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)  # the DB's subscription is not connected yet
+        republish = time.monotonic() + 1.0
+        self.pub.publish(msg)
+        while time.monotonic() < deadline:
+            if all(self._shows(r) for r in records):
+                return
+            if time.monotonic() > republish:  # a lost message: publish once more
+                self.pub.publish(msg)
+                republish = deadline
+            time.sleep(0.01)
+        ids = ", ".join(str(r["id"]) for r in records)
+        raise DbUnavailableError(f"database: the write of {ids} did not show within "
+                                 f"{self.confirm_timeout:g} s")
+
+    def _shows(self, rec: Record) -> bool:
+        cur = self.current(int(rec["id"]), int(rec.get("sensor", 0)))
+        if cur is None:
+            return False
+        for k in ("place", "state"):
+            if k in rec and cur[k] != rec[k]:
+                return False
+        return all(abs(cur[k] - rec[k]) < 1e-6 for k in ("x", "y", "z") if k in rec)
+
+
+class SmartPalRc:
+    """Controller of SmartPal V over rc_robot_control (units: 1 vehicle, 2 right arm,
+    4 right gripper, 6 waist)."""
+
+    def __init__(self, robot: RobotProfile, timeout: float) -> None:
+        self.robot = robot
+        self.service = f"/{robot.name}/rc_robot_control"
+        self.timeout = timeout
+        self.waist = [j for j in robot.ik_joints if j.startswith("waist_")]
+        self.arm_joints = [j for j in robot.ik_joints if j.startswith("r_arm_")]
+        self._waist_sent: list[float] | None = None  # last waist target reached
+
+    def _cmd(self, unit: int, cmd: int, arg: Sequence[float], what: str,
+             timeout: float | None = None) -> list[float]:
+        try:
+            resp = call_bounded(self.service, rc_robot_control,
+                                rc_robot_control._request_class(unit=unit, cmd=cmd,
+                                                                arg=list(arg)),
+                                timeout or self.timeout)
+        except RuntimeError as exc:
+            raise RcError(f"{what}: {exc}") from None
+        if resp.result != 1:
+            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
+        return list(resp.val)
+
+    def move_relative(self, dx: float, dy: float, dth: float) -> None:
+        self._cmd(1, 16, [dx, dy, dth],
+                  f"vehicle move relative ({dx:.3f}, {dy:.3f}, {dth:.3f})")
+
+    def turn(self, angle: float) -> None:
+        raise RcError(f"{self.robot.name} has no turn command (holonomic base: move relative)")
+
+    def drive(self, distance: float) -> None:
+        raise RcError(f"{self.robot.name} has no drive command (holonomic base: move relative)")
+
+    def arm(self, joints: Mapping[str, float]) -> None:
+        missing = [j for j in (*self.waist, *self.arm_joints) if j not in joints]
+        if missing:
+            raise RcError(f"arm move: no target for joint(s) {', '.join(missing)}")
+        waist = [joints[j] for j in self.waist]
+        if self._waist_sent is not None and max(
+                abs(a - b) for a, b in zip(waist, self._waist_sent, strict=True)) < 1e-6:
+            # the waist stays (a straight hand motion): move the arm only
+            self._cmd(2, 15, [joints[j] for j in self.arm_joints], "right arm move")
+            return
+        self._waist_sent = None  # unknown until this move succeeds
+        # waist and arm together: one after the other would swing the hand off its path
+        box: dict[str, Exception] = {}
+
+        def move_waist() -> None:
+            try:
+                self._cmd(6, 15, waist, "waist move")
+            except RcError as exc:
+                box["error"] = exc
+
+        worker = threading.Thread(target=move_waist, name="waist move", daemon=True)
+        worker.start()
+        try:
+            self._cmd(2, 15, [joints[j] for j in self.arm_joints], "right arm move")
+        finally:
+            worker.join(self.timeout + 1.0)
+        if "error" in box:
+            raise box["error"]
+        self._waist_sent = waist
+
+    def gripper(self, open: bool) -> None:
+        self._cmd(4, 15, [SMARTPAL_GRIPPER_OPEN if open else 0.0],
+                  "right gripper " + ("open" if open else "close"))
+
+    def stop(self) -> None:
+        self._waist_sent = None
+        self._cmd(0, 6, [], "stop", timeout=10.0)
+
+
+class KxpRc:
+    """Controller of KXP over tms_rc_pmove (base) and tms_rc_katana (arm, gripper)."""
+
+    def __init__(self, robot: RobotProfile, timeout: float) -> None:
+        self.robot = robot
+        self.pmove_srv = f"/{robot.name}/tms_rc_pmove"
+        self.katana_srv = f"/{robot.name}/tms_rc_katana"
+        self.timeout = timeout
+
+    def _pmove(self, command: int, what: str, pdist: float = 0.0, pangle: float = 0.0,
+               timeout: float | None = None) -> None:
+        req = tms_rc_pmove._request_class(command=command, pdist=pdist, pangle=pangle)
+        try:
+            resp = call_bounded(self.pmove_srv, tms_rc_pmove, req, timeout or self.timeout)
+        except RuntimeError as exc:
+            raise RcError(f"{what}: {exc}") from None
+        if resp.success != 1:
+            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
+
+    def _katana(self, command: int, what: str, joints: Sequence[float] = (),
+                timeout: float | None = None) -> None:
+        req = tms_rc_katana._request_class(command=command, joints=list(joints), speed=0.0)
+        try:
+            resp = call_bounded(self.katana_srv, tms_rc_katana, req, timeout or self.timeout)
+        except RuntimeError as exc:
+            raise RcError(f"{what}: {exc}") from None
+        if resp.result != 1:
+            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
+
+    def move_relative(self, dx: float, dy: float, dth: float) -> None:
+        raise RcError(f"{self.robot.name} cannot move sideways (differential base: turn, drive)")
+
+    def turn(self, angle: float) -> None:
+        self._pmove(2, f"turn {math.degrees(angle):.1f} deg", pangle=angle)
+
+    def drive(self, distance: float) -> None:
+        self._pmove(1, f"drive {distance:.3f} m", pdist=distance)
+
+    def arm(self, joints: Mapping[str, float]) -> None:
+        missing = [j for j in self.robot.ik_joints if j not in joints]
+        if missing:
+            raise RcError(f"katana move: no target for joint(s) {', '.join(missing)}")
+        self._katana(1, "katana move", [joints[j] for j in self.robot.ik_joints])
+
+    def gripper(self, open: bool) -> None:
+        self._katana(2 if open else 3, "katana gripper " + ("open" if open else "close"))
+
+    def stop(self) -> None:
+        errors = []
+        for fn in (lambda: self._pmove(3, "base stop", timeout=10.0),
+                   lambda: self._katana(5, "katana stop", timeout=10.0)):
+            try:
+                fn()
+            except RcError as exc:
+                errors.append(str(exc))
+        if errors:
+            raise RcError("; ".join(errors))
+
+
+class RosSim:
+    """The simulator bridge's attach/detach."""
+
+    def __init__(self, timeout: float = 10.0) -> None:
+        self.timeout = timeout
+
+    def attach(self, robot: str, link: str, obj: str, max_distance: float) -> None:
+        req = Attach._request_class(robot=robot, link=link, object=obj,
+                                    max_distance=max_distance)
+        try:
+            resp = call_bounded("/tms_sim/attach", Attach, req, self.timeout)
+        except RuntimeError as exc:
+            raise SimError(f"attach {obj} to {robot}/{link}: {exc}") from None
+        if not resp.ok:
+            raise SimError(f"attach {obj} to {robot}/{link} failed: {resp.message}")
+
+    def detach(self, obj: str, to_body: str = "") -> None:
+        req = Detach._request_class(object=obj, to_body=to_body)
+        try:
+            resp = call_bounded("/tms_sim/detach", Detach, req, self.timeout)
+        except RuntimeError as exc:
+            raise SimError(f"detach {obj}: {exc}") from None
+        if not resp.ok:
+            raise SimError(f"detach {obj} to {to_body or 'nobody'} failed: {resp.message}")
+
+
+class RosClock:
+    """rospy time (sim time with /use_sim_time); sleeps are bounded in wall time."""
+
+    def __init__(self, stall: float = 10.0) -> None:
+        self.stall = stall  # wall seconds without sim-time progress that count as a dead clock
+
+    def now(self) -> float:
+        return rospy.get_time()
+
+    def sleep(self, seconds: float) -> None:
+        end = rospy.get_time() + seconds
+        last, last_change = rospy.get_time(), time.monotonic()
+        while not rospy.is_shutdown():
+            t = rospy.get_time()
+            if t >= end:
+                return
+            if t != last:
+                last, last_change = t, time.monotonic()
+            elif time.monotonic() - last_change > self.stall:
+                raise RuntimeError(f"the clock stood still for {self.stall:g} s (is the "
+                                   f"simulator running?)")
+            time.sleep(0.001)
+        raise RuntimeError("shutting down")
+
+
+def _default_world() -> str:
+    try:
+        from tms_sim.spec import default_world_path
+
+        return str(default_world_path())
+    except Exception:  # tms_sim missing or sim_worlds not found: the workspace layout
+        return str(Path(__file__).resolve().parents[4] / "sim_worlds" / "worlds" /
+                   "tms_room.yaml")
+
+
+def _urdf_paths(world: str) -> dict[int, str]:
+    """URDF of each robot profile: as the world file names it, else next to the world."""
+    paths = {p.id: str(Path(world).resolve().parents[1] / "robots" / p.urdf)
+             for p in PROFILES.values()}
+    try:
+        from tms_sim.spec import load_world
+
+        spec = load_world(world)
+        for p in PROFILES.values():
+            r = spec.robot_named(p.name)
+            if r is not None:
+                paths[p.id] = r.urdf
+    except Exception as exc:  # the map loader reports a bad world; here the default paths do
+        rospy.logwarn("tms_rp: robot models from the default place (%s)", exc)
+    return paths
+
+
+class RpNode:
+    """The rp_cmd service."""
+
+    def __init__(self) -> None:
+        world = str(rospy.get_param("~world", "") or _default_world())
+        room = load_room(world)
+        urdfs = _urdf_paths(world)
+
+        def ik_factory(prof: RobotProfile) -> ArmIk:
+            return ArmIk(urdfs[prof.id], prof.ik_joints, prof.hand_link,
+                         seed=int(rospy.get_param("~seed", 0)))
+
+        timeout = float(rospy.get_param("~rc_timeout", 300.0))
+        controllers = {2002: SmartPalRc(PROFILES[2002], timeout),
+                       2006: KxpRc(PROFILES[2006], timeout)}
+        cfg = RpConfig(pos_tol=float(rospy.get_param("~pos_tol", 0.02)),
+                       yaw_tol=float(rospy.get_param("~yaw_tol", math.radians(3.0))),
+                       max_corrections=int(rospy.get_param("~max_corrections", 6)),
+                       seed=int(rospy.get_param("~seed", 0)))
+        self.db = RosDb(timeout=float(rospy.get_param("~db_timeout", 2.0)))
+        self.core = RobotPlanning(room, self.db, controllers, RosSim(), RosClock(), ik_factory,
+                                  cfg, log=rospy.loginfo)
+        for problem in self.core.preload():
+            rospy.logerr("tms_rp: no IK: %s", problem)
+        self.service = rospy.Service("rp_cmd", rp_cmd, self.handle)
+        rospy.loginfo("tms_rp: serving rp_cmd for %s; map %s",
+                      ", ".join(f"{p.id} {p.name}" for p in PROFILES.values()), world)
+
+    def handle(self, req: Any) -> rp_cmdResponse:
+        out = self.core.execute(int(req.command), int(req.robot_id), list(req.arg))
+        if not out.result:
+            rospy.logwarn("tms_rp: %d for %d failed: %s", req.command, req.robot_id, out.message)
+        return rp_cmdResponse(result=out.result, val=list(out.val), message=out.message)
+
+    def close(self) -> None:
+        self.core.close()
+
+
+def main() -> None:
+    rospy.init_node("tms_rp")
+    try:
+        node = RpNode()
+    except Exception as exc:
+        rospy.logfatal("tms_rp: cannot start: %s", exc)
+        raise SystemExit(1) from None
+    rospy.on_shutdown(node.close)
+    rospy.spin()

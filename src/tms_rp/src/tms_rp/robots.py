@@ -1,0 +1,100 @@
+"""Per-robot profiles: the only place in RP that branches on the robot id (besides RC adapters).
+
+A profile says how a robot is built (footprint, holonomic or not, which joints the IK may move,
+its hand link), how it is driven (which RC interface) and what it can do (subtask ids).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+# subtask ids (SPEC §2)
+MOVE, GRASP, GIVE, OPEN, CLOSE, RANDOM_MOVE, SENSING = 9001, 9002, 9003, 9004, 9005, 9006, 9007
+SUBTASK_NAMES: dict[int, str] = {
+    MOVE: "move", GRASP: "grasp", GIVE: "give", OPEN: "open", CLOSE: "close",
+    RANDOM_MOVE: "random_move", SENSING: "sensing",
+}
+
+
+class UnknownRobot(ValueError):
+    """A robot id without a profile."""
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """How RP sees one robot. Lengths in m, angles in rad."""
+
+    id: int
+    name: str  # DB / simulator name (also the key in furniture approach poses)
+    model: str  # human-readable model name
+    urdf: str  # file name of the robot's own model under sim_worlds/robots
+    rc: str  # RC interface: "smartpal" (rc_robot_control) or "kxp" (pmove + katana)
+    holonomic: bool
+    length: float  # footprint along base_link x
+    width: float  # footprint along base_link y
+    capabilities: frozenset[int]
+    ik_joints: tuple[str, ...]  # joints the IK may move, in chain order
+    hand_link: str  # grasp point at its origin
+    arm_home: dict[str, float] = field(default_factory=dict)  # fallback travel pose of ik_joints
+    # where the hand is held while driving (base frame): inside the footprint, clear of the body
+    carry_point: tuple[float, float, float] = (0.2, 0.0, 0.8)
+    handover_height: float = 1.0  # preferred hand-over height [m]
+    # the hand approaches an object horizontally toward it, tilted down by this much [rad]
+    grasp_pitch: float = 0.0
+    # which way up the hand holds an object: its finger axis y along +-(z x approach); the
+    # fixed finger is on the +y side, so the object is held this far toward the moving one [m]
+    hand_y_sign: int = 1
+    finger_offset: float = 0.012
+    # joints held still during the short steps of straight hand motions (the waist: tiny waist
+    # moves are slow to settle, and the arm alone follows a line well)
+    line_locked: tuple[str, ...] = ()
+    margin: float = 0.03  # clearance kept from obstacles when planning [m]
+
+    @property
+    def radius(self) -> float:
+        """Radius of the circle circumscribing the footprint (what turning in place sweeps)."""
+        return math.hypot(self.length / 2.0, self.width / 2.0)
+
+    def can(self, command: int) -> bool:
+        """Whether this robot supports subtask ``command``."""
+        return command in self.capabilities
+
+
+_SMARTPAL_ARM = tuple(f"r_arm_j{i}" for i in range(1, 8))
+SMARTPAL5 = RobotProfile(
+    id=2002, name="smartpal5_1", model="SmartPal V", urdf="smartpal5.urdf", rc="smartpal",
+    holonomic=True, length=0.555, width=0.613,
+    capabilities=frozenset({MOVE, GRASP, GIVE, RANDOM_MOVE, SENSING}),
+    ik_joints=("waist_yaw", "waist_pitch", *_SMARTPAL_ARM), hand_link="r_hand_link",
+    carry_point=(0.22, -0.20, 0.90), handover_height=1.0,
+    line_locked=("waist_yaw", "waist_pitch"),
+)
+
+KXP = RobotProfile(
+    id=2006, name="kxp", model="KXP (Katana on Pioneer 3-AT)", urdf="kxp.urdf", rc="kxp",
+    holonomic=False, length=0.500, width=0.600,
+    capabilities=frozenset({MOVE, GRASP, GIVE, RANDOM_MOVE, SENSING}),
+    ik_joints=tuple(f"katana_j{i}" for i in range(1, 6)), hand_link="katana_hand_link",
+    carry_point=(0.15, 0.0, 0.90), grasp_pitch=0.45,  # a 5-DOF arm reaching down to a table
+    hand_y_sign=-1,  # the Katana's natural wrist roll
+    handover_height=0.8,  # the Katana sits at ~0.4 m: 1.0 m is at the edge of its reach
+)
+
+PROFILES: dict[int, RobotProfile] = {p.id: p for p in (SMARTPAL5, KXP)}
+
+
+def profile(robot_id: int) -> RobotProfile:
+    """The profile of ``robot_id``; UnknownRobot naming the known ids otherwise."""
+    try:
+        return PROFILES[int(robot_id)]
+    except (KeyError, TypeError, ValueError):
+        known = ", ".join(f"{p.id} {p.name}" for p in PROFILES.values())
+        raise UnknownRobot(f"unknown robot id {robot_id} (known robots: {known})") from None
+
+
+def by_name(name: str) -> RobotProfile | None:
+    """The profile whose DB name is ``name``, or None."""
+    for p in PROFILES.values():
+        if p.name == name:
+            return p
+    return None

@@ -1,0 +1,817 @@
+"""tms_rp without ROS: the room grid, A*, goals from the DB (SPEC §4), IK on the robots' own
+URDFs, hand-over geometry, and the move/grasp/give logic over fakes (DB = the real SQLite store
+seeded like the system, a kinematic fake robot per id, a fake simulator and clock)."""
+from __future__ import annotations
+
+import math
+import re
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tms_db.store import Store
+from tms_rp.commands import RobotPlanning, RpConfig
+from tms_rp.goals import GoalError, resolve_move
+from tms_rp.grid_map import GridMap, MapError, Rect, load_room, room_from_data
+from tms_rp.handover import HANDOVER_OFFSET, MAX_FROM_PERSON, facing_pose, handover_candidates
+from tms_rp.ik import ArmIk, IkError, to_base, to_world
+from tms_rp.interfaces import IC, VICON, RcError, SimError
+from tms_rp.planner import Footprint, PlanError, astar, plan_route, wrap
+from tms_rp.robots import KXP, PROFILES, SMARTPAL5, UnknownRobot, profile
+from tms_sim.spec import load_scenario, load_world
+
+WS = Path(__file__).resolve().parents[1]
+WORLD = WS / "sim_worlds" / "worlds" / "tms_room.yaml"
+ROBOTS = WS / "sim_worlds" / "robots"
+PI = math.pi
+
+
+@pytest.fixture(scope="module")
+def room():
+    return load_room(str(WORLD))
+
+
+@pytest.fixture(scope="module")
+def base(room):
+    return room.grid(0.0, skip=room.movable)
+
+
+def robot_grid(base, prof, extra=()):
+    return Footprint(prof.length, prof.width, prof.margin).grid(base.with_shapes(extra))
+
+
+def footprint_hits(shapes, x, y, yaw, length, width, step=0.01):
+    """Independent check (point sampling, not the planner's polygons): does the rectangle
+    touch a shape?"""
+    u, v = np.meshgrid(np.arange(-length / 2, length / 2 + 1e-9, step),
+                       np.arange(-width / 2, width / 2 + 1e-9, step))
+    c, s = math.cos(yaw), math.sin(yaw)
+    xs = x + c * u.ravel() - s * v.ravel()
+    ys = y + s * u.ravel() + c * v.ravel()
+    reach = math.hypot(length, width) / 2
+    return [sh.name or sh.id for sh in shapes
+            if math.hypot(sh.cx - x, sh.cy - y) <= reach + sh.extent()
+            and (sh.distance(xs, ys) <= 0.0).any()]
+
+
+def route_hits(shapes, route, prof, step=0.02):
+    """Every pose along a route (translations sampled, turns sampled) touching a shape."""
+    hits = []
+    for a, b in zip(route, route[1:], strict=False):
+        if b.kind == "turn":
+            d = wrap(b.yaw - a.yaw)
+            poses = [(a.x, a.y, a.yaw + d * k / 20) for k in range(21)]
+        else:
+            n = max(2, int(math.dist((a.x, a.y), (b.x, b.y)) / step) + 1)
+            poses = [(a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, b.yaw)
+                     for t in np.linspace(0, 1, n)]
+        for p in poses:
+            h = footprint_hits(shapes, *p, prof.length, prof.width)
+            if h:
+                hits.append((p, h))
+    return hits
+
+
+# ===================================================================== grid from the world
+
+
+def test_room_from_world_file(room, base):
+    assert (room.width, room.height) == (8.0, 4.5)
+    assert len(room.furniture) == 18 and room.movable == {6019}
+    shelf = room.furniture_by_id(6010)
+    assert (shelf.cx, shelf.cy, shelf.sx, shelf.sy) == (4.15, 1.95, 0.90, 0.26)
+    assert shelf.yaw == pytest.approx(PI / 2)
+    assert room.person_radius == 0.2 and room.person_hand == (0.30, 0.0, 1.0)
+    assert (base.nx, base.ny, base.resolution) == (400, 225, 0.02)
+    # the wagon is left out of the static grid (its DB pose is used instead)
+    assert base.clearance(2.0, 2.0) > 0.2
+    assert base.clearance(4.15, 1.95) == 0.0  # inside the shelf
+    assert base.clearance(4.28 + 0.5, 1.95) == pytest.approx(0.5)  # in front of its open side
+
+
+def test_grid_inflation_is_exact_clearance():
+    g = GridMap([Rect(1.0, 1.0, 0.0, 0.4, 0.2)], 2.0, 2.0, inflation=0.3)
+    r, c = g.cell(1.0 + 0.2 + 0.29, 1.0)  # 0.29 m right of the box: inside the inflation
+    assert g.occ[r, c]
+    r, c = g.cell(1.0 + 0.2 + 0.33, 1.0)
+    assert not g.occ[r, c]
+    # corners inflate round: a cell 0.3 m diagonally off the corner is (just) free
+    x, y = 1.2 + 0.3 * math.cos(PI / 4) + 0.02, 1.1 + 0.3 * math.sin(PI / 4) + 0.02
+    assert g.free(x, y) and not g.free(1.2 + 0.2, 1.1 + 0.2)
+    assert not g.free(-0.1, 1.0) and not g.free(1.0, 5.0)  # off the grid
+
+
+def test_world_errors_name_the_field(tmp_path):
+    with pytest.raises(MapError, match="furniture shelf: missing 'size'"):
+        room_from_data({"furniture": [{"id": 6010, "name": "shelf", "x": 1, "y": 1}]}, "w")
+    with pytest.raises(MapError, match="furniture 6010: size"):
+        room_from_data({"furniture": [{"id": 6010, "x": 1, "y": 1, "size": [0, 1, 1]}]}, "w")
+    with pytest.raises(MapError, match="yaw: expected a number"):
+        room_from_data({"furniture": [{"id": 1, "x": 1, "y": 1, "size": [1, 1, 1],
+                                       "yaw": "sideways"}]}, "w")
+    with pytest.raises(MapError, match="no_such.yaml"):
+        load_room(str(tmp_path / "no_such.yaml"))
+
+
+# ===================================================================== A* and routes
+
+
+def test_astar_is_optimal_in_free_space():
+    g = GridMap([], 2.0, 2.0, inflation=0.0, band=0.0)
+    path = astar(g, (0.11, 0.11), (1.51, 0.71))
+    length = sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
+    dc, dr = 70, 30  # cells
+    octile = (dc + dr + (math.sqrt(2) - 2) * min(dc, dr)) * 0.02
+    assert length == pytest.approx(octile, abs=1e-6)
+
+
+@pytest.mark.parametrize("prof", [SMARTPAL5, KXP], ids=lambda p: p.name)
+def test_routes_avoid_furniture_with_the_footprint(room, base, prof):
+    grid = robot_grid(base, prof, [Rect(2.0, 2.0, 0.0, 0.5, 0.4, 6019, "wagon")])
+    shapes = [*room.shapes(skip=room.movable), Rect(2.0, 2.0, 0.0, 0.5, 0.4, 6019, "wagon")]
+    legs = [((5.5, 1.5, PI), (4.90, 1.65, PI)),      # to the shelf
+            ((4.90, 1.65, PI), (1.90, 3.40, PI / 2)),  # around the partitions to the big shelf
+            ((4.70, 0.80, 0.0), (6.70, 1.90, PI / 2)),  # to the small table
+            ((6.70, 1.90, PI / 2), (1.70, 2.80, -PI / 4))]  # across the room
+    for start, goal in legs:
+        route = plan_route(grid, start, goal, Footprint(prof.length, prof.width, prof.margin),
+                           prof.holonomic)
+        assert route[0].pose == start and route[-1].pose == pytest.approx(goal)
+        assert route_hits(shapes, route, prof) == [], (start, goal)
+        # a straight line would cross furniture for the long legs: the route bends
+        if math.dist(start[:2], goal[:2]) > 3:
+            assert len(route) > 2
+        for a, b in zip(route, route[1:], strict=False):
+            if b.kind == "move" and not prof.holonomic:  # KXP faces (or backs) along a move
+                h = math.atan2(b.y - a.y, b.x - a.x)
+                assert min(abs(wrap(h - b.yaw)), abs(wrap(h - b.yaw + PI))) < 1e-6
+            if b.kind == "turn":
+                assert (a.x, a.y) == (b.x, b.y)
+
+
+def test_plan_errors_name_start_goal_or_path(room, base):
+    prof = SMARTPAL5
+    grid = robot_grid(base, prof)
+    fp = Footprint(prof.length, prof.width, prof.margin)
+    with pytest.raises(PlanError, match=r"goal \(4\.150, 1\.950.*in collision"):
+        plan_route(grid, (5.5, 1.5, PI), (4.15, 1.95, 0.0), fp, True)
+    with pytest.raises(PlanError, match=r"start \(6\.800, 3\.000.*in collision"):
+        plan_route(grid, (6.8, 3.0, 0.0), (5.5, 1.5, PI), fp, True)
+    # a wall across the room: no way from one side to the other
+    walled = robot_grid(base.with_shapes([Rect(5.6, 2.25, 0.0, 0.1, 4.5, 0, "wall")]), prof)
+    with pytest.raises(PlanError, match="no path"):
+        plan_route(walled, (5.0, 1.0, 0.0), (7.0, 1.5, 0.0), fp, True)
+    with pytest.raises(PlanError, match="finite"):
+        plan_route(grid, (5.0, math.nan, 0.0), (7.0, 1.5, 0.0), fp, True)
+
+
+def test_goal_in_a_tight_spot_is_approached_straight(base):
+    # a box right in front of a goal: the centre is inside the inflated map but the footprint
+    # fits; the route ends with a straight move along the goal's heading
+    prof = KXP
+    goal = (6.0, 1.2, 0.0)
+    box = Rect(goal[0] + 0.25 + 0.06 + 0.2, goal[1], 0.0, 0.4, 1.2, 0, "box")
+    grid = robot_grid(base, prof, [box])
+    assert not grid.free(*goal[:2])
+    route = plan_route(grid, (5.0, 0.6, 0.0), goal, Footprint(prof.length, prof.width,
+                                                               prof.margin), False)
+    last, before = route[-1], route[-2]
+    assert last.kind == "move" and last.yaw == pytest.approx(0.0)
+    assert abs(before.y - goal[1]) < 1e-6 and before.x < goal[0]  # straight in along +x
+    assert route_hits([*base.shapes, box], route, prof) == []
+
+
+# ===================================================================== DB-backed fakes
+
+
+class FakeDb:
+    """The Db interface over the real store (seeded like the system)."""
+
+    def __init__(self) -> None:
+        self.store = Store(":memory:")
+        self.writes: list[dict] = []
+        self.lock = threading.Lock()
+
+    def definition(self, id):
+        with self.lock:
+            return self.store.definition(int(id))
+
+    def current(self, id, sensor=0):
+        with self.lock:
+            rows = self.store.current(int(id), int(sensor))
+        return rows[0] if rows else None
+
+    def by_type(self, type):
+        with self.lock:
+            return self.store.by_type(type)
+
+    def write(self, records):
+        recs = [dict(r) for r in records]
+        with self.lock:
+            self.store.write(recs)
+        self.writes += recs
+
+    def put(self, id, sensor, **fields):
+        self.write([{"id": id, "sensor": sensor, **fields}])
+
+
+def scenario_db(name: str) -> FakeDb:
+    """The DB as the sensing nodes would fill it for a scenario: VICON poses of the robots and
+    the person, the intelligent cabinet's object positions (centres) on their furniture."""
+    world = load_world(str(WORLD))
+    sc = load_scenario(name, world)
+    db = FakeDb()
+    for rname, (x, y, th) in sc.robots.items():
+        db.put(world.robot_named(rname).id, VICON, x=x, y=y, ry=th, place=5001)
+    px, py, pth = sc.person
+    db.put(1001, VICON, x=px, y=py, z=1.6, ry=pth, place=5001)
+    for obj in world.objects:
+        place = sc.objects.get(obj.name, obj.place)
+        f = world.furniture_named(place.furniture)
+        u, v = place.at
+        x = f.x + math.cos(f.yaw) * u - math.sin(f.yaw) * v
+        y = f.y + math.sin(f.yaw) * u + math.cos(f.yaw) * v
+        db.put(obj.id, IC, x=x, y=y, z=f.surface + obj.half_height, place=f.id, state=1)
+    return db
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+
+
+class FakeRobot:
+    """A kinematic robot: commanded motions update its VICON pose in the DB (slightly off, so
+    the planner must correct), every pose along a motion is checked against the room."""
+
+    def __init__(self, prof, db, shapes, scale=(1.015, 0.985), fail=None, stuck=False):
+        self.prof, self.db, self.shapes = prof, db, shapes
+        self.scale = scale  # (translation, rotation) error factors
+        self.fail = dict(fail or {})
+        self.stuck = stuck  # the base never moves (e.g. a dead VICON / RC)
+        self.calls: list[tuple] = []
+        self.stops = 0
+        self.collisions: list = []
+        self.arm_joints: dict[str, float] = {}
+        self.gripper_open = False
+
+    def _pose(self):
+        rec = self.db.current(self.prof.id, VICON)
+        return rec["x"], rec["y"], rec["ry"]
+
+    def _check(self, name):
+        if name in self.fail:
+            raise RcError(self.fail[name])
+
+    def _go(self, x, y, th, straight_from=None):
+        x0, y0, th0 = self._pose()
+        for t in np.linspace(0, 1, 25):
+            p = (x0 + (x - x0) * t, y0 + (y - y0) * t, th0 + wrap(th - th0) * t)
+            hits = footprint_hits(self.shapes, *p, self.prof.length, self.prof.width, 0.02)
+            if hits:
+                self.collisions.append((p, hits))
+        if not self.stuck:
+            self.db.put(self.prof.id, VICON, x=x, y=y, ry=wrap(th), place=5001)
+
+    def move_relative(self, dx, dy, dth):
+        self.calls.append(("move_relative", dx, dy, dth))
+        if not self.prof.holonomic:
+            raise RcError("kxp has no holonomic base")
+        self._check("move_relative")
+        x, y, th = self._pose()
+        k, kr = self.scale
+        c, s = math.cos(th), math.sin(th)
+        self._go(x + k * (c * dx - s * dy), y + k * (s * dx + c * dy), th + kr * dth)
+
+    def turn(self, angle):
+        self.calls.append(("turn", angle))
+        if self.prof.holonomic:
+            raise RcError("smartpal has no pmove")
+        self._check("turn")
+        x, y, th = self._pose()
+        self._go(x, y, th + self.scale[1] * angle)
+
+    def drive(self, distance):
+        self.calls.append(("drive", distance))
+        if self.prof.holonomic:
+            raise RcError("smartpal has no pmove")
+        self._check("drive")
+        x, y, th = self._pose()
+        d = self.scale[0] * distance
+        self._go(x + d * math.cos(th), y + d * math.sin(th), th)
+
+    def arm(self, joints):
+        self.calls.append(("arm", dict(joints)))
+        self._check("arm")
+        assert set(joints) <= set(self.prof.ik_joints)
+        self.arm_joints.update(joints)
+
+    def gripper(self, open):
+        self.calls.append(("gripper", open))
+        self._check("gripper")
+        self.gripper_open = open
+
+    def stop(self):
+        self.calls.append(("stop",))
+        self.stops += 1
+
+
+class FakeSim:
+    def __init__(self, fail=None):
+        self.fail = dict(fail or {})
+        self.calls: list[tuple] = []
+
+    def attach(self, robot, link, obj, max_distance):
+        self.calls.append(("attach", robot, link, obj, max_distance))
+        if "attach" in self.fail:
+            raise SimError(self.fail["attach"])
+
+    def detach(self, obj, to_body=""):
+        self.calls.append(("detach", obj, to_body))
+        if "detach" in self.fail:
+            raise SimError(self.fail["detach"])
+
+
+_IK: dict[int, ArmIk] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _close_ik():
+    yield
+    for ik in _IK.values():
+        ik.close()
+    _IK.clear()
+
+
+def shared_ik(prof):
+    """One IK per robot model for the whole module (loading is cheap, but there is no need)."""
+    if prof.id not in _IK:
+        _IK[prof.id] = ArmIk(str(ROBOTS / prof.urdf), prof.ik_joints, prof.hand_link)
+    return _IK[prof.id]
+
+
+def make_rp(room, scenario="default", fail=None, sim_fail=None, stuck=(), **cfg):
+    db = scenario_db(scenario)
+    shapes = room.shapes()  # including the wagon where the world file has it
+    robots = {rid: FakeRobot(p, db, shapes, fail=(fail or {}).get(rid), stuck=rid in stuck)
+              for rid, p in PROFILES.items()}
+    sim = FakeSim(sim_fail)
+    rp = RobotPlanning(room, db, robots, sim, FakeClock(), shared_ik, RpConfig(**cfg))
+    return rp, db, robots, sim
+
+
+def dist_to_goal(db, rid, goal):
+    rec = db.current(rid, VICON)
+    return math.dist((rec["x"], rec["y"]), goal[:2]), abs(wrap(rec["ry"] - goal[2]))
+
+
+# ===================================================================== goals (SPEC §4)
+
+
+@pytest.fixture(scope="module")
+def db():
+    return scenario_db("default")
+
+
+@pytest.mark.parametrize("prof,expected", [(SMARTPAL5, (4.90, 1.65, PI)),
+                                           (KXP, (5.16, 1.883, PI))], ids=["smartpal", "kxp"])
+def test_goal_shelf_and_object_on_it(db, prof, expected):
+    assert resolve_move([6010], prof, db).pose == pytest.approx(expected, abs=1e-4)
+    goal = resolve_move([7001], prof, db)  # chipstar on the shelf -> the shelf's approach
+    assert goal.pose == pytest.approx(expected, abs=1e-4) and "6010 (shelf)" in goal.what
+
+
+def test_goal_explicit_small_table_and_own_id(db):
+    assert resolve_move([-1, 5.5, 2.0, -1.5708], SMARTPAL5, db).pose == (5.5, 2.0, -1.5708)
+    assert resolve_move([6003], KXP, db).pose == pytest.approx((6.70, 1.90, PI / 2), abs=1e-4)
+    assert resolve_move([7003], KXP, db).pose == pytest.approx((6.70, 1.90, PI / 2), abs=1e-4)
+    assert resolve_move([2002], SMARTPAL5, db).pose == pytest.approx((5.5, 1.5, PI))
+
+
+def test_goal_person_facing_them(db):
+    goal = resolve_move([1001], SMARTPAL5, db)  # person at (6.5, 1.0) looking along -x
+    assert goal.pose == pytest.approx((5.7, 1.0, 0.0), abs=1e-9)
+    # the ideal pose taken: the nearest free one around it, still facing the person
+    goal = resolve_move([1001], SMARTPAL5, db, lambda p: p[1] > 1.05)
+    d = math.dist(goal.pose[:2], (6.5, 1.0))
+    assert 0.7 <= d <= 1.2 and goal.y > 1.05
+    assert wrap(math.atan2(1.0 - goal.y, 6.5 - goal.x) - goal.yaw) == pytest.approx(0, abs=1e-9)
+    with pytest.raises(GoalError, match="no free pose in front of person 1001"):
+        resolve_move([1001], SMARTPAL5, db, lambda p: False)
+
+
+@pytest.mark.parametrize("args,prof,match", [
+    ([], SMARTPAL5, "no argument"),
+    ([-1, 1.0, 2.0], SMARTPAL5, "-1 followed by x, y, th; got 2"),
+    ([-1, 1.0, math.inf, 0.0], SMARTPAL5, "y = inf is not finite"),
+    ([6010.5], SMARTPAL5, "argument 0 = 6010.5 is not an entity id"),
+    ([6099], SMARTPAL5, "unknown id 6099"),
+    ([7099], SMARTPAL5, "unknown object id 7099"),
+    ([6003], SMARTPAL5, "6003 \\(small_table\\) has no approach pose for robot smartpal5_1"),
+    ([7003], SMARTPAL5, "no approach pose for robot smartpal5_1"),
+    ([6019], KXP, "6019 \\(wagon\\) has no approach pose for robot kxp"),
+    ([5001], KXP, "cannot move to space 5001"),
+    ([6010, 1], KXP, "expected one entity id"),
+])
+def test_goal_errors(db, args, prof, match):
+    with pytest.raises(GoalError, match=match):
+        resolve_move(args, prof, db)
+
+
+def test_goal_object_not_placed_or_held():
+    db = scenario_db("default")
+    db.put(7004, 0, x=1.0, y=1.0, z=0.0, place=0, state=1)
+    with pytest.raises(GoalError, match="object 7004 \\(greentea_bottle\\) is not placed"):
+        resolve_move([7004], SMARTPAL5, db)
+    db.put(7001, 0, x=5.5, y=1.5, z=1.0, place=2002, state=2)
+    with pytest.raises(GoalError, match="held by 2002 \\(smartpal5_1\\)"):
+        resolve_move([7001], KXP, db)
+
+
+def test_profiles():
+    assert profile(2002) is SMARTPAL5 and profile(2006) is KXP
+    assert SMARTPAL5.holonomic and not KXP.holonomic
+    assert SMARTPAL5.ik_joints[:2] == ("waist_yaw", "waist_pitch") and len(SMARTPAL5.ik_joints) == 9
+    assert KXP.ik_joints == tuple(f"katana_j{i}" for i in range(1, 6))
+    assert {9001, 9002, 9003} <= SMARTPAL5.capabilities and not KXP.can(9004)
+    with pytest.raises(UnknownRobot, match="unknown robot id 2003 .*2002 smartpal5_1, 2006 kxp"):
+        profile(2003)
+
+
+# ===================================================================== IK and hand-over
+
+
+def test_ik_smartpal_reaches_the_chipstar_on_the_shelf(db):
+    ik = shared_ik(SMARTPAL5)
+    can = db.current(7001)
+    target = to_base((4.90, 1.65, PI), (can["x"], can["y"], can["z"]))
+    assert target[0] == pytest.approx(0.69, abs=0.01)  # 0.69 m ahead, at the can's centre
+    sol = ik.solve(target, approach=(1.0, 0.0, 0.0), level=True)
+    assert sol.ok and sol.error < 0.005
+    assert ik.forward(sol.joints) == pytest.approx(target, abs=0.005)
+    for name, value in sol.joints.items():
+        lo, hi = ik.limits[name]
+        assert lo - 1e-9 <= value <= hi + 1e-9, name
+    assert sol.extra["orientation_error"] < 0.05  # hand level, pointing at the can
+
+
+def test_ik_kxp_reaches_the_chipstar_on_the_small_table():
+    db = scenario_db("kxp_fetch")
+    can = db.current(7001)
+    assert can["place"] == 6003
+    target = to_base((6.70, 1.90, PI / 2), (can["x"], can["y"], can["z"]))
+    sol = shared_ik(KXP).solve(target)
+    assert sol.ok and sol.error < 0.02
+    for name, value in sol.joints.items():
+        lo, hi = shared_ik(KXP).limits[name]
+        assert lo - 1e-9 <= value <= hi + 1e-9, name
+
+
+@pytest.mark.parametrize("prof", [SMARTPAL5, KXP], ids=lambda p: p.name)
+def test_ik_far_point_is_unreachable(prof):
+    sol = shared_ik(prof).solve((1.8, 0.0, 0.8))
+    assert not sol.ok and sol.error > 0.5
+    with pytest.raises(IkError, match="3 finite numbers"):
+        shared_ik(prof).solve((1.0, math.nan, 0.5))
+
+
+def test_ik_bad_model_names():
+    with pytest.raises(IkError, match="no joint\\(s\\) r_arm_j9"):
+        ArmIk(str(ROBOTS / "smartpal5.urdf"), ("r_arm_j9",), "r_hand_link")
+    with pytest.raises(IkError, match="no link 'hand'"):
+        ArmIk(str(ROBOTS / "kxp.urdf"), ("katana_j1",), "hand")
+
+
+def test_handover_geometry():
+    person = (6.5, 1.0, PI)
+    stand = facing_pose(person)
+    assert stand == pytest.approx((5.7, 1.0, 0.0), abs=1e-9)
+    points = list(handover_candidates(stand, person[:2], 1.0))
+    # in front of them (beyond their hand at 0.3 m, so the arm stays off their body), 1 m high
+    assert points[0] == pytest.approx((6.5 - HANDOVER_OFFSET, 1.0, 1.0))
+    assert 0.3 < HANDOVER_OFFSET < MAX_FROM_PERSON < 0.6
+    assert all(math.dist(p[:2], person[:2]) <= MAX_FROM_PERSON + 0.02 for p in points)
+    assert all(p[2] > 0.5 for p in points)
+
+
+# ===================================================================== commands with fakes
+
+
+def test_fetch_smartpal_move_grasp_give(room):
+    rp, db, robots, sim = make_rp(room, "default")
+    bot = robots[2002]
+    out = rp.execute(9001, 2002, [7001])
+    assert out.result == 1, out.message
+    d, e = dist_to_goal(db, 2002, (4.90, 1.65, PI))
+    assert d <= 0.02 and e <= math.radians(3)
+    assert {c[0] for c in bot.calls} == {"move_relative"}  # holonomic moves only
+    at = db.current(2002, VICON)
+    grasp_base = (at["x"], at["y"], at["ry"])
+    out = rp.execute(9002, 2002, [7001])
+    assert out.result == 1, out.message
+    rec = db.current(7001)
+    assert (rec["state"], rec["place"]) == (2, 2002)
+    assert sim.calls[0][:4] == ("attach", "smartpal5_1", "r_hand_link", "chipstar_red")
+    arm_calls = [c for c in bot.calls if c[0] in ("arm", "gripper")]
+    assert arm_calls[0] == ("gripper", True)
+    close = arm_calls.index(("gripper", False))
+    # between opening and closing the hand: to the ready pose, then straight lines to the
+    # pre-grasp point and on to the can, ending at the can (beside its axis by finger_offset)
+    hand = [to_world(grasp_base, shared_ik(SMARTPAL5).forward(c[1])) for c in arm_calls[1:close]]
+    assert len(hand) >= 4
+    can = (4.21, 1.65, 0.70 + 0.235 / 2)
+    assert math.dist(hand[-1], can) == pytest.approx(SMARTPAL5.finger_offset, abs=0.01)
+    approach = hand[-4:]  # the last steps run along the approach axis: level, toward -x
+    assert all(abs(p[2] - can[2]) < 0.01 and abs(p[1] - hand[-1][1]) < 0.01 for p in approach)
+    assert [p[0] for p in approach] == sorted((p[0] for p in approach), reverse=True)
+    out = rp.execute(9003, 2002, [1001])
+    assert out.result == 1, out.message
+    rec = db.current(7001)
+    assert (rec["state"], rec["place"]) == (1, 1001)
+    assert math.dist((rec["x"], rec["y"]), (6.5, 1.0)) < 0.6 and rec["z"] > 0.5
+    assert sim.calls[-1] == ("detach", "chipstar_red", "person_1")
+    d, e = dist_to_goal(db, 2002, (5.7, 1.0, 0.0))
+    assert d <= 0.02 and e <= math.radians(3)
+    assert bot.collisions == [] and bot.stops == 0
+
+
+def test_fetch_kxp_move_grasp_give(room):
+    rp, db, robots, sim = make_rp(room, "kxp_fetch")
+    bot = robots[2006]
+    for cmd, arg in ((9001, 7001), (9002, 7001), (9003, 1001)):
+        out = rp.execute(cmd, 2006, [arg])
+        assert out.result == 1, (cmd, out.message)
+        if cmd == 9001:
+            d, e = dist_to_goal(db, 2006, (6.70, 1.90, PI / 2))
+            assert d <= 0.02 and e <= math.radians(3)
+    assert {c[0] for c in bot.calls} >= {"turn", "drive", "arm", "gripper"}
+    assert "move_relative" not in {c[0] for c in bot.calls}  # turns in place and drives
+    rec = db.current(7001)
+    assert (rec["state"], rec["place"]) == (1, 1001)
+    assert math.dist((rec["x"], rec["y"]), (1.25, 3.0)) < 0.6 and rec["z"] > 0.3
+    assert sim.calls[0][:3] == ("attach", "kxp", "katana_hand_link")
+    assert bot.collisions == [] and bot.stops == 0
+
+
+def test_random_move_and_sensing(room):
+    rp, db, robots, _ = make_rp(room, "default", seed=3)
+    start = db.current(2002, VICON)
+    out = rp.execute(9006, 2002, [7001])
+    assert out.result == 1, out.message
+    end = db.current(2002, VICON)
+    moved = math.dist((start["x"], start["y"]), (end["x"], end["y"]))
+    assert 0.25 <= moved <= 0.65 and robots[2002].collisions == []
+    out = rp.execute(9007, 2002, [7001])
+    assert out.result == 1 and out.val[:2] == pytest.approx([4.21, 1.65])
+    out = rp.execute(9007, 2006, [])
+    assert out.result == 1 and out.val[:2] == pytest.approx([4.70, 0.80])
+    # the same seed picks the same pose
+    rp2, db2, _, _ = make_rp(room, "default", seed=3)
+    rp2.execute(9006, 2002, [7001])
+    end2 = db2.current(2002, VICON)
+    assert (end2["x"], end2["y"]) == pytest.approx((end["x"], end["y"]))
+
+
+@pytest.mark.parametrize("command,robot,args,match", [
+    (9100, 2002, [7001], "unknown command 9100"),
+    (9004, 2002, [6010], "open \\(9004\\) is not supported by robot smartpal5_1"),
+    (9005, 2006, [6010], "close \\(9005\\) is not supported by robot kxp"),
+    (9001, 2002, [6099], "unknown id 6099"),
+    (9001, 2002, [-1, 4.15, 1.95, 0.0], "goal \\(4.150, 1.950, 0.000\\) is in collision"),
+    (9001, 2006, [6019], "no approach pose for robot kxp"),
+    (9002, 2002, [7099], "unknown object id 7099"),
+    (9002, 2002, [6010], "9002 grasp: 6010 is not an object id"),
+    (9002, 2002, [7002], "7002 \\(chipstar_orange\\) at .* is \\d+.\\d+ m away"),
+    (9003, 2002, [1001], "smartpal5_1 holds no object to give"),
+    (9003, 2002, [6010], "9003 give: 6010 is not a person id"),
+    (9007, 2002, [6099], "unknown id 6099"),
+])
+def test_failures_give_result_0_and_a_stopped_robot(room, command, robot, args, match):
+    rp, db, robots, _ = make_rp(room, "default")
+    out = rp.execute(command, robot, args)
+    assert out.result == 0 and out.val == []
+    assert re.search(match, out.message), out.message
+    if command != 9007:  # sensing only reads the DB: nothing to stop
+        assert robots[robot].stops >= 1, out.message
+
+
+def test_unknown_robot(room):
+    rp, *_ = make_rp(room)
+    out = rp.execute(9001, 2003, [6010])
+    assert out.result == 0 and "unknown robot id 2003" in out.message
+
+
+def test_rc_error_stops_the_robot(room):
+    rp, db, robots, _ = make_rp(room, "kxp_fetch", fail={2006: {"drive": "blocked: no progress"}})
+    out = rp.execute(9001, 2006, [6003])
+    assert out.result == 0 and "blocked: no progress" in out.message
+    assert robots[2006].stops == 1
+
+
+def test_sim_attach_error_and_unreachable_grasp(room):
+    rp, db, robots, sim = make_rp(room, "default", sim_fail={"attach": "object too far"})
+    assert rp.execute(9001, 2002, [7001]).result == 1
+    out = rp.execute(9002, 2002, [7001])
+    assert out.result == 0 and "object too far" in out.message and robots[2002].stops == 1
+    assert db.current(7001)["state"] == 1  # not recorded as grasped
+    # the DB says the can stands at the back of a high shelf: out of reach
+    db.put(7001, IC, x=3.90, y=1.65, z=1.30, place=6010, state=1)
+    out = rp.execute(9002, 2002, [7001])
+    assert out.result == 0 and "unreachable" in out.message and robots[2002].stops == 2
+
+
+def test_final_approach_gives_up_when_the_pose_does_not_follow(room):
+    rp, db, robots, _ = make_rp(room, "default", stuck={2002}, max_corrections=3)
+    out = rp.execute(9001, 2002, [7001])
+    assert out.result == 0 and "did not arrive" in out.message and "3 corrections" in out.message
+    assert robots[2002].stops == 1
+
+
+def test_no_vicon_pose(room):
+    rp, db, robots, _ = make_rp(room, "default")
+    db.store.close()
+    db.store = Store(":memory:")  # seeded definitions, but no VICON data
+    out = rp.execute(9001, 2006, [6010])
+    assert out.result == 0 and "no VICON pose (sensor 3001) of robot 2006" in out.message
+
+
+def test_busy_robot_is_refused_and_robots_run_in_parallel(room):
+    rp, db, robots, _ = make_rp(room, "default")
+    gate, entered = threading.Event(), threading.Event()
+    bot = robots[2002]
+    original = bot.move_relative
+
+    def slow(*a):
+        entered.set()
+        assert gate.wait(10)
+        original(*a)
+
+    bot.move_relative = slow
+    results = {}
+    t = threading.Thread(target=lambda: results.setdefault(
+        "sp", rp.execute(9001, 2002, [6010])))
+    t.start()
+    assert entered.wait(10)
+    busy = rp.execute(9006, 2002, [7001])
+    assert busy.result == 0 and "robot busy: smartpal5_1 (2002) is executing 9001 move" in \
+        busy.message
+    assert bot.stops == 0  # a busy robot is not stopped by a refused request
+    assert rp.execute(9007, 2002, [7001]).result == 1  # sensing runs alongside
+    # another robot is served while smartpal5_1 is busy
+    other = rp.execute(9001, 2006, [-1, 4.70, 1.20, PI / 2])
+    assert other.result == 1, other.message
+    gate.set()
+    t.join(10)
+    assert results["sp"].result == 1, results["sp"].message
+
+
+# ===================================================================== in the simulated room
+
+
+class SimRoom:
+    """tms_sim's ROS-free world with the DB kept as the sensing nodes would keep it, and
+    simple closed-loop controllers standing in for RC (a test double, not tms_rc)."""
+
+    def __init__(self, scenario: str) -> None:
+        from tms_sim.world import SimWorld, quat_yaw
+
+        self.w = SimWorld(str(WORLD), scenario)
+        self.quat_yaw = quat_yaw
+        self.db = FakeDb()
+        self.touches: list = []  # (sim time, contacts) whenever a robot touches the room
+        self.start_can = self.w.object_pose("chipstar_red")[0]
+        self.can_at_attach = self.can_at_close = None
+        self.sync()
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.w.step()
+            if self.w.contacts:
+                self.touches.append((round(self.w.time, 3), sorted(self.w.contacts)))
+
+    def sync(self) -> None:
+        for name in self.w.robot_names:
+            x, y, th = self.w.base_pose(name)
+            self.db.put(self.w.world.robot_named(name).id, VICON, x=x, y=y, ry=th, place=5001)
+        pos, orn = self.w.true_pose("person_1")
+        self.db.put(1001, VICON, x=pos[0], y=pos[1], z=pos[2], ry=self.quat_yaw(orn),
+                    place=5001)
+        for o in self.w.objects():
+            if not o.held_by and o.furniture_id:
+                self.db.put(o.id, IC, x=o.position[0], y=o.position[1], z=o.position[2],
+                            place=o.furniture_id, state=1)
+
+    # the Sim interface
+    def attach(self, robot, link, obj, max_distance):
+        self.can_at_attach = self.w.object_pose(obj)[0]
+        try:
+            self.w.attach(robot, link, obj, max_distance)
+        except Exception as exc:
+            raise SimError(str(exc)) from None
+
+    def detach(self, obj, to_body=""):
+        try:
+            self.w.detach(obj, to_body)
+        except Exception as exc:
+            raise SimError(str(exc)) from None
+
+
+class SimRc:
+    """Drives one simulated robot: base to a pose by cmd_vel (P control), joints by targets."""
+
+    def __init__(self, room: SimRoom, prof) -> None:
+        self.room, self.prof, self.name = room, prof, prof.name
+        self.stops = 0
+
+    def _goto(self, tx, ty, tth):
+        w = self.room.w
+        end = w.time + 60.0
+        while w.time < end:
+            x, y, th = w.base_pose(self.name)
+            ex, ey, eth = tx - x, ty - y, wrap(tth - th)
+            if math.hypot(ex, ey) < 0.004 and abs(eth) < math.radians(0.4):
+                break
+            c, s = math.cos(th), math.sin(th)
+            vx, vy = 1.5 * (c * ex + s * ey), 1.5 * (-s * ex + c * ey)
+            sp = math.hypot(vx, vy)
+            if sp > 0.3:
+                vx, vy = vx * 0.3 / sp, vy * 0.3 / sp
+            elif 0 < sp < 0.03:
+                vx, vy = vx * 0.03 / sp, vy * 0.03 / sp
+            w.set_cmd_vel(self.name, vx, vy if self.prof.holonomic else 0.0,
+                          max(-0.5, min(0.5, 2.0 * eth)))
+            self.room.step(4)
+        else:
+            raise RcError(f"{self.name}: base did not arrive")
+        w.set_cmd_vel(self.name, 0.0, 0.0, 0.0)
+        self.room.step()
+        self.room.sync()
+
+    def move_relative(self, dx, dy, dth):
+        x, y, th = self.room.w.base_pose(self.name)
+        c, s = math.cos(th), math.sin(th)
+        self._goto(x + c * dx - s * dy, y + s * dx + c * dy, th + dth)
+
+    def turn(self, angle):
+        x, y, th = self.room.w.base_pose(self.name)
+        self._goto(x, y, th + angle)
+
+    def drive(self, distance):
+        x, y, th = self.room.w.base_pose(self.name)
+        self._goto(x + distance * math.cos(th), y + distance * math.sin(th), th)
+
+    def _joints(self, names, values):
+        w = self.room.w
+        w.set_joint_targets(self.name, list(names), list(values), 0.5)
+        for _ in range(240 * 30):
+            self.room.step()
+            if not w.joints_moving(self.name):
+                break
+        self.room.step(24)  # let the motors settle
+        self.room.sync()
+
+    def arm(self, joints):
+        self._joints(joints.keys(), joints.values())
+
+    def gripper(self, open):
+        if not open and self.room.can_at_close is None:
+            self.room.can_at_close = self.room.w.object_pose("chipstar_red")[0]
+        joint = "r_gripper_joint" if self.prof.holonomic else "katana_gripper_joint"
+        self._joints([joint], [0.8 if open else 0.0])
+
+    def stop(self):
+        self.stops += 1
+
+
+@pytest.mark.parametrize("scenario,prof,person", [("default", SMARTPAL5, (6.5, 1.0)),
+                                                  ("kxp_fetch", KXP, (1.25, 3.0))],
+                         ids=["smartpal", "kxp"])
+def test_fetch_in_the_simulated_room(room, scenario, prof, person):
+    """The whole fetch against the simulator's physics: the hand reaches the can without
+    pushing it, nothing of the robot touches the room, the can ends with the person."""
+    sim = SimRoom(scenario)
+    try:
+        rcs = {p.id: SimRc(sim, p) for p in PROFILES.values()}
+        rp = RobotPlanning(room, sim.db, rcs, sim, FakeClock(), shared_ik, RpConfig())
+        for cmd, arg in ((9001, 7001), (9002, 7001), (9003, 1001)):
+            out = rp.execute(cmd, prof.id, [arg])
+            assert out.result == 1, (cmd, out.message)
+        # the hand got there without pushing the can; closing moves it by the finger offset
+        assert math.dist(sim.can_at_close, sim.start_can) < 0.005
+        assert math.dist(sim.can_at_attach, sim.start_can) < prof.finger_offset + 0.005
+        assert sim.touches == []
+        assert sim.w.blocked_steps(prof.name) == 0
+        assert sim.w.holder("chipstar_red") == "person_1"
+        p = sim.w.object_pose("chipstar_red")[0]
+        assert math.dist(p[:2], person) < 0.6 and p[2] > 0.5
+        assert rcs[prof.id].stops == 0
+    finally:
+        sim.w.close()

@@ -1,0 +1,241 @@
+"""rp_cmd end to end on sim time: tms_db_manager (temp db), tms_sim_bridge (fast mode), both
+controllers, the sensing nodes and tms_rp_node; /rp_cmd is called directly, as TS would.
+
+One system per class (scenario ``default`` for SmartPal V, ``kxp_fetch`` for KXP); the tests of
+a class run in order on it: move, grasp, give, then the failure cases.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import pytest
+from rosutil import rosrun, stop_process, wait_for
+
+PI = math.pi
+VICON, IC = 3001, 3002
+
+
+def wrap(a: float) -> float:
+    return (a + PI) % (2 * PI) - PI
+
+
+@pytest.fixture(scope="module", autouse=True)
+def sim_time(rospy_node):
+    """/use_sim_time for the nodes this module starts; removed again for the other modules."""
+    rospy_node.set_param("/use_sim_time", True)
+    yield
+    try:
+        rospy_node.delete_param("/use_sim_time")
+    except KeyError:
+        pass
+
+
+class System:
+    """All the nodes of the individual layer for one scenario, and probes into them."""
+
+    NODES = [
+        ("tms_sim", "tms_sim_bridge", "tms_sim_bridge", {"realtime": "false"}),
+        ("tms_rc", "smartpal5_controller", "smartpal5_controller", {"robot": "smartpal5_1"}),
+        ("tms_rc", "kxp_controller", "kxp_controller", {"robot": "kxp"}),
+        ("tms_ss", "tms_ss_vicon", "tms_ss_vicon", {}),
+        ("tms_ss", "tms_ss_ic", "tms_ss_ic", {}),
+        ("tms_rp", "tms_rp_node", "tms_rp", {}),
+    ]
+
+    def __init__(self, rospy, tmp, scenario: str) -> None:
+        self.rospy, self.tmp, self.scenario = rospy, tmp, scenario
+        self.procs: dict[str, object] = {}
+        self.status = None
+        self.objects = None
+        self.lock = threading.Lock()
+
+    def start(self) -> System:
+        from tms_db.client import DbClient
+        from tms_msg_rp.srv import rp_cmd
+        from tms_msg_sim.msg import ObjectStates, SimStatus
+
+        rospy = self.rospy
+        self.procs["db"] = rosrun("tms_db", "tms_db_manager", name="tms_db_manager",
+                                  params={"db_path": str(self.tmp / "db.sqlite")},
+                                  log=self.tmp / "tms_db_manager.log")
+        for pkg, exe, name, params in self.NODES:
+            if name == "tms_sim_bridge":
+                params = dict(params, scenario=self.scenario)
+            self.procs[name] = rosrun(pkg, exe, name=name, params=params,
+                                      log=self.tmp / f"{name}.log")
+        for srv in ("/rp_cmd", "/tms_db_reader", "/tms_sim/attach",
+                    "/smartpal5_1/rc_robot_control", "/kxp/tms_rc_pmove", "/kxp/tms_rc_katana"):
+            rospy.wait_for_service(srv, timeout=90)
+        self.subs = [rospy.Subscriber("/tms_sim/status", SimStatus, self._on_status),
+                     rospy.Subscriber("/tms_sim/objects", ObjectStates, self._on_objects)]
+        self.db = DbClient(timeout=5.0)
+        self.rp = rospy.ServiceProxy("/rp_cmd", rp_cmd)
+        wait_for(lambda: self.status is not None and self.objects is not None, 30,
+                 what="/tms_sim/status and /tms_sim/objects")
+        wait_for(lambda: self.db.current(2002, VICON) and self.db.current(2006, VICON)
+                 and self.db.current(1001, VICON) and self.db.current(7001, IC), 60,
+                 what="VICON and cabinet data in the DB")
+        return self
+
+    def stop(self) -> None:
+        for sub in getattr(self, "subs", []):
+            sub.unregister()
+        if hasattr(self, "db"):
+            self.db.close()
+        for proc in reversed(list(self.procs.values())):
+            stop_process(proc)
+
+    def _on_status(self, msg) -> None:
+        with self.lock:
+            self.status = msg
+
+    def _on_objects(self, msg) -> None:
+        with self.lock:
+            self.objects = msg
+
+    # ---------------------------------------------------------------- probes
+
+    def call(self, command: int, robot: int, args: list[float]):
+        return self.rp(command, robot, args)
+
+    def pose(self, rid: int) -> tuple[float, float, float]:
+        rec = self.db.current(rid, VICON)
+        return rec.x, rec.y, rec.ry
+
+    def sim_time(self) -> float:
+        with self.lock:
+            return self.status.sim_time
+
+    def contact_events(self) -> int:
+        with self.lock:
+            return self.status.contact_events
+
+    def sim_object(self, oid: int):
+        with self.lock:
+            return next(o for o in self.objects.objects if o.id == oid)
+
+    def wait_sim(self, seconds: float) -> None:
+        """Let ``seconds`` of sim time pass (bounded in wall time)."""
+        t0 = self.sim_time()
+        wait_for(lambda: self.sim_time() >= t0 + seconds, 30, what=f"{seconds} s of sim time")
+
+    def assert_stopped(self, rid: int) -> None:
+        """The robot does not move: its VICON pose in the DB stays put over 1 s of sim time."""
+        self.wait_sim(0.5)
+        a = self.pose(rid)
+        self.wait_sim(1.0)
+        b = self.pose(rid)
+        assert math.dist(a[:2], b[:2]) < 0.002 and abs(wrap(a[2] - b[2])) < 0.003, (a, b)
+
+
+def _system(rospy, tmp_path_factory, scenario):
+    system = System(rospy, tmp_path_factory.mktemp(f"rp_{scenario}"), scenario)
+    try:
+        system.start()
+    except Exception:
+        system.stop()
+        raise
+    return system
+
+
+def fetch_and_check(s: System, rid: int, name: str, approach: tuple[float, float, float],
+                    person: tuple[float, float]) -> None:
+    """9001 move to the object, 9002 grasp, 9003 give, each checked against DB and sim."""
+    contacts0, sim0, wall0 = s.contact_events(), s.sim_time(), time.monotonic()
+    out = s.call(9001, rid, [7001])
+    assert out.result == 1, out.message
+    s.wait_sim(0.3)
+    x, y, th = s.pose(rid)
+    assert math.dist((x, y), approach[:2]) <= 0.02 and abs(wrap(th - approach[2])) <= \
+        math.radians(3), (x, y, th)
+
+    out = s.call(9002, rid, [7001])
+    assert out.result == 1, out.message
+    rec = s.db.current(7001)
+    assert (rec.state, rec.place) == (2, rid)
+    wait_for(lambda: s.sim_object(7001).held_by == name, 10, what=f"7001 held by {name}")
+
+    out = s.call(9003, rid, [1001])
+    assert out.result == 1, out.message
+    rec = s.db.current(7001)
+    assert (rec.state, rec.place) == (1, 1001)
+    assert math.dist((rec.x, rec.y), person) < 0.6 and rec.z > 0.3
+    wait_for(lambda: s.sim_object(7001).held_by == "person_1", 10, what="7001 with person_1")
+    p = s.sim_object(7001).pose.position
+    assert math.dist((p.x, p.y), person) < 0.6 and p.z > 0.3  # the sim agrees with the DB
+    assert s.contact_events() == contacts0  # no robot touched furniture, walls or the person
+    print(f"\nfetch by {name}: {s.sim_time() - sim0:.1f} s sim, "
+          f"{time.monotonic() - wall0:.1f} s wall")
+
+
+def failures_stop_the_robot(s: System, rid: int, name: str) -> None:
+    cases = [
+        (9100, [7001], "unknown command 9100"),
+        (9004, [6010], f"open \\(9004\\) is not supported by robot {name}"),
+        (9001, [6099], "unknown id 6099"),
+        (9001, [-1, 4.15, 1.95, 0.0], "in collision"),
+        (9002, [7099], "unknown object id 7099"),
+        (9002, [7001], "is not placed: it is held by 1001 \\(person_1\\)"),
+        (9003, [1001], f"{name} holds no object"),
+    ]
+    import re
+
+    for command, args, match in cases:
+        out = s.call(command, rid, args)
+        assert out.result == 0 and re.search(match, out.message), (command, out.message)
+        s.assert_stopped(rid)
+
+
+@pytest.mark.timeout(600)
+class TestSmartPal:
+    @pytest.fixture(scope="class")
+    def s(self, rospy_node, tmp_path_factory):
+        system = _system(rospy_node, tmp_path_factory, "default")
+        yield system
+        system.stop()
+
+    def test_fetch(self, s):
+        fetch_and_check(s, 2002, "smartpal5_1", (4.90, 1.65, PI), (6.50, 1.00))
+
+    def test_failures(self, s):
+        failures_stop_the_robot(s, 2002, "smartpal5_1")
+
+    def test_busy_robot_and_parallel_robots(self, s):
+        box = {}
+        t = threading.Thread(target=lambda: box.setdefault(
+            "move", s.call(9001, 2002, [6010])))
+        t.start()
+        try:
+            wait_for(lambda: math.dist(s.pose(2002)[:2], (5.7, 1.0)) > 0.05, 30,
+                     what="smartpal5_1 moving")
+            busy = s.call(9006, 2002, [7001])
+            assert busy.result == 0 and "robot busy" in busy.message
+            other = s.call(9001, 2006, [-1, 4.70, 0.55, 0.0])  # KXP meanwhile
+            assert other.result == 1, other.message
+            assert t.is_alive() or box["move"].result == 1
+        finally:
+            t.join(120)
+        assert box["move"].result == 1, box["move"].message
+
+    def test_rc_error(self, s):
+        stop_process(s.procs.pop("kxp_controller"))
+        out = s.call(9001, 2006, [-1, 4.70, 0.80, 0.0])
+        assert out.result == 0 and "/kxp/tms_rc_pmove" in out.message
+        s.assert_stopped(2006)
+
+
+@pytest.mark.timeout(600)
+class TestKxp:
+    @pytest.fixture(scope="class")
+    def s(self, rospy_node, tmp_path_factory):
+        system = _system(rospy_node, tmp_path_factory, "kxp_fetch")
+        yield system
+        system.stop()
+
+    def test_fetch(self, s):
+        fetch_and_check(s, 2006, "kxp", (6.70, 1.90, PI / 2), (1.25, 3.00))
+
+    def test_failures(self, s):
+        failures_stop_the_robot(s, 2006, "kxp")
