@@ -1,0 +1,13 @@
+# Both robots in the room at once, each at its experiment's start pose (paper section 4.2), so
+# either can be asked to fetch. The chipstar (7001) stands on the brown shelf 6010; the user
+# stands where the SmartPal V experiment had them. Format: sim_worlds/README.md.
+description: both robots at their start poses, chipstar_red on the shelf
+world: tms_room
+robots:
+  smartpal5_1: [5.50, 1.50, pi]
+  kxp: [4.70, 0.80, 0.0]
+person: [6.50, 1.00, pi]
+furniture:
+  wagon: [2.00, 2.00, 0.0]
+objects:
+  chipstar_red: {place: shelf, at: [-0.30, -0.06]}
