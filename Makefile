@@ -40,8 +40,7 @@ bench: setup
 	$(ENV) python tests/bench/bench_ts.py
 
 demo: setup
-	@echo "make demo: the simulated fetch experiments arrive with the simulation issue;"
-	@echo "for now see README.md for running the task scheduler against your own rp_cmd server."
+	$(ENV) rosrun tms_bringup demo
 
 lint: setup
 	$(ENV) ruff check src tests

@@ -175,12 +175,16 @@ def test_cmd_vel_moves_the_robot_and_the_watchdog_stops_it(bridge):
         wait_for(moved, 15.0, interval=0.05, what="kxp to drive 0.2 m forward")
         o = odom.wait(pred=lambda m: m.pose.pose.position.x > 0.1, what="odometry forward")
         assert abs(o.pose.pose.position.y) < 0.01
-        # no more commands: stopped by the watchdog (2 s sim here)
+        # no more commands: stopped by the watchdog (2 s sim here). A command still in flight
+        # may move it once more, so wait until it stays put for 50 VICON frames.
         wait_for(lambda: odom.msg.twist.twist.linear.x == 0.0, 15.0, what="kxp to stop")
-        x1 = vicon.msg.transform.translation.x
-        n = vicon.count
-        wait_for(lambda: vicon.count > n + 50, 10.0, what="more VICON frames")
-        assert vicon.msg.transform.translation.x == pytest.approx(x1, abs=1e-6)
+
+        def stays_put() -> bool:
+            x1, n = vicon.msg.transform.translation.x, vicon.count
+            wait_for(lambda: vicon.count > n + 50, 10.0, what="more VICON frames")
+            return vicon.msg.transform.translation.x == pytest.approx(x1, abs=1e-6)
+        wait_for(stays_put, 20.0, interval=0.0, what="kxp to stay stopped")
+        assert odom.msg.twist.twist.linear.x == 0.0
     finally:
         pub.unregister()
         vicon.close()

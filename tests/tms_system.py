@@ -76,6 +76,7 @@ class TmsSystem:
         self.proc = None
 
     def start(self, timeout: float = 40.0) -> TmsSystem:
+        self.tmp.mkdir(parents=True, exist_ok=True)
         self.proc = rosrun("tms_bringup", "bringup", "--db", str(self.db_path),
                            "--artifact-dir", str(self.artifact_dir), *self.launch_args,
                            log=self.log)

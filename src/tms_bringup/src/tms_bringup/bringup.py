@@ -16,7 +16,38 @@ import roslaunch
 import roslaunch.parent
 import roslaunch.rlutil
 
-READY_SERVICES = ("/tms_db_reader", "/tms_ts_master")
+READY_SERVICES = {
+    "tms_ts.launch": ("/tms_db_reader", "/tms_ts_master"),
+    "tms_sim.launch": ("/tms_db_reader", "/tms_ts_master", "/rp_cmd", "/tms_sim/render",
+                       "/smartpal5_1/rc_robot_control", "/kxp/tms_rc_pmove"),
+}
+# (entity id, sensor) pairs the DB must hold before the simulated system is ready: the robots'
+# VICON poses and the objects seen by the intelligent cabinet
+READY_SENSED = {"tms_sim.launch": ((2002, 3001), (2006, 3001), (1001, 3001), (7001, 3002))}
+
+
+def wait_for_sensed(pairs: tuple[tuple[int, int], ...], timeout: float) -> list[str]:
+    """Wait (bounded) until the DB holds current data of each (id, sensor); return the rest."""
+    import rospy
+
+    from tms_msg_db.msg import Tmsdb
+    from tms_msg_db.srv import TmsdbGetData
+
+    reader = rospy.ServiceProxy("/tms_db_reader", TmsdbGetData)
+    deadline = time.monotonic() + timeout
+    missing = [f"{i} (sensor {s})" for i, s in pairs]
+    while missing and time.monotonic() < deadline:
+        missing = []
+        for entity, sensor in pairs:
+            try:
+                rows = reader(Tmsdb(id=entity, sensor=sensor)).tmsdb
+            except (rospy.ServiceException, OSError):
+                rows = []
+            if not rows:
+                missing.append(f"{entity} (sensor {sensor})")
+        if missing:
+            time.sleep(0.1)
+    return missing
 
 
 def wait_for_services(names: tuple[str, ...], timeout: float) -> list[str]:
@@ -42,6 +73,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--db", default="", help="SQLite file of the database")
     p.add_argument("--artifact-dir", default="", help="where each run's script is saved")
     p.add_argument("--launch", default="tms_ts.launch", help="launch file of tms_bringup")
+    p.add_argument("--sim", action="store_true", help="the whole simulated system (tms_sim.launch)")
+    p.add_argument("--scenario", default="", help="scenario of the simulated room (with --sim)")
+    p.add_argument("--fast", action="store_true",
+                   help="simulate as fast as the machine allows instead of in real time")
     p.add_argument("--timeout", type=float, default=30.0,
                    help="seconds to wait for the services before giving up")
     p.add_argument("launch_args", nargs="*", help="extra launch arguments, name:=value")
@@ -55,6 +90,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bringup: launch arguments must be name:=value, got {bad[0]!r}", file=sys.stderr)
         return 2
     launch_args = list(args.launch_args)
+    if args.sim or args.scenario or args.fast:
+        args.launch = "tms_sim.launch"
+    if args.scenario:
+        launch_args.append(f"scenario:={args.scenario}")
+    if args.fast:
+        launch_args.append("realtime:=false")
     if args.db:
         launch_args.append(f"db_path:={args.db}")
     if args.artifact_dir:
@@ -69,10 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     parent = roslaunch.parent.ROSLaunchParent(uuid, [(launch_file, launch_args)])
     try:
         parent.start()
-        missing = wait_for_services(READY_SERVICES, args.timeout)
+        missing = wait_for_services(READY_SERVICES.get(args.launch, ()), args.timeout)
         if missing:
             print(f"bringup: services not up within {args.timeout:g} s: {', '.join(missing)}",
                   file=sys.stderr)
+            return 1
+        missing = wait_for_sensed(READY_SENSED.get(args.launch, ()), args.timeout)
+        if missing:
+            print(f"bringup: the DB has no sensed data within {args.timeout:g} s for: "
+                  f"{', '.join(missing)}", file=sys.stderr)
             return 1
         print("tms_bringup: ready", flush=True)
         parent.spin()

@@ -1,0 +1,41 @@
+<!-- The whole system in simulation: DB, task scheduler, robot planning, robot controllers,
+     sensing and the PyBullet simulator bridge, on sim time.
+     roslaunch tms_bringup tms_sim.launch [scenario:=default] [realtime:=true] [db_path:=...] -->
+<launch>
+  <arg name="scenario" default="default"/>
+  <arg name="realtime" default="true"/>
+  <arg name="db_path" default=""/>
+  <arg name="artifact_dir" default=""/>
+  <arg name="vicon_rate" default="100"/>
+  <arg name="subtask_timeout" default="300.0"/>
+
+  <param name="/use_sim_time" value="true"/>
+
+  <include file="$(find tms_bringup)/launch/tms_ts.launch">
+    <arg name="db_path" value="$(arg db_path)"/>
+    <arg name="artifact_dir" value="$(arg artifact_dir)"/>
+    <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
+  </include>
+
+  <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen" required="true">
+    <param name="scenario" value="$(arg scenario)"/>
+    <param name="realtime" value="$(arg realtime)"/>
+    <param name="vicon_rate" value="$(arg vicon_rate)"/>
+    <!-- stop a base 0.1 s (sim) after its last cmd_vel: a controller starved of CPU in fast
+         mode must not overshoot -->
+    <param name="cmd_timeout" value="0.1"/>
+  </node>
+
+  <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen" required="true"/>
+  <node pkg="tms_ss" type="tms_ss_ic" name="tms_ss_ic" output="screen" required="true"/>
+
+  <node pkg="tms_rc" type="smartpal5_controller" name="smartpal5_controller" output="screen"
+        required="true">
+    <param name="robot" value="smartpal5_1"/>
+  </node>
+  <node pkg="tms_rc" type="kxp_controller" name="kxp_controller" output="screen" required="true">
+    <param name="robot" value="kxp"/>
+  </node>
+
+  <node pkg="tms_rp" type="tms_rp_node" name="tms_rp" output="screen" required="true"/>
+</launch>

@@ -1,0 +1,254 @@
+"""The paper's fetch experiments (§4.2) in simulation: ``rosrun tms_bringup demo``.
+
+For each experiment: bring the whole simulated system up with the experiment's scenario (the
+Python bringup, on a master of the demo's own), ask ``tms_ts_master`` for get_object (8001) with
+the robot, the chipstar and the user, print each subtask's progress, and summarise outcome, sim
+and wall time, distance driven and where the chipstar ended up. Exits 0 only when every experiment
+succeeded.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Experiment:
+    title: str
+    scenario: str
+    task_id: int
+    robot_id: int
+    robot: str
+    object_id: int
+    user_id: int
+
+
+EXPERIMENTS = (
+    Experiment("SmartPal V brings the chipstar from the shelf", "smartpal_fetch", 8001, 2002,
+               "smartpal5_1", 7001, 1001),
+    Experiment("KXP brings the chipstar from the table", "kxp_fetch", 8001, 2006, "kxp", 7001,
+               1001),
+)
+
+
+@dataclass
+class Result:
+    experiment: Experiment
+    outcome: str = "not run"
+    message: str = ""
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    distance: float = 0.0
+    handed_over: str = ""
+    lines: list[str] = field(default_factory=list)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Follow:
+    """Follows /clock, the robot's odometry, the run's status and the objects during a run."""
+
+    def __init__(self, rospy, robot: str) -> None:
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+
+        from tms_msg_sim.msg import ObjectStates
+        from tms_msg_ts.msg import SubtaskEvent, TaskStatus
+        from tms_ur.cli import RunTracker
+
+        self.tracker_cls = RunTracker
+        self.tracker = None
+        self.sim_now = 0.0
+        self.distance = 0.0
+        self._last_xy = None
+        self.objects = None
+        self.done = threading.Event()
+        self.lock = threading.Lock()
+        self.pending: list = []
+        self.subs = [
+            rospy.Subscriber("/clock", Clock, self._clock, queue_size=10),
+            rospy.Subscriber(f"/{robot}/odom", Odometry, self._odom, queue_size=100),
+            rospy.Subscriber("/tms_sim/objects", ObjectStates, self._objects, queue_size=2),
+            rospy.Subscriber("/tms_ts/task_status", TaskStatus, self._status, queue_size=100),
+            rospy.Subscriber("/tms_ts/subtask_event", SubtaskEvent, self._event, queue_size=100),
+        ]
+
+    def follow(self, run_id: int) -> None:
+        with self.lock:
+            self.tracker = self.tracker_cls(run_id)
+            for kind, msg in self.pending:
+                self._feed(kind, msg)
+            self.pending.clear()
+
+    def _feed(self, kind: str, msg) -> None:
+        line = self.tracker.on_status(msg) if kind == "s" else self.tracker.on_event(msg)
+        if line:
+            print(f"    {line}", flush=True)
+        if self.tracker.outcome is not None:
+            self.done.set()
+
+    def _status(self, msg) -> None:
+        self._queue_or_feed("s", msg)
+
+    def _event(self, msg) -> None:
+        self._queue_or_feed("e", msg)
+
+    def _queue_or_feed(self, kind, msg) -> None:
+        with self.lock:
+            if self.tracker is None:
+                self.pending.append((kind, msg))
+            else:
+                self._feed(kind, msg)
+
+    def _clock(self, msg) -> None:
+        self.sim_now = msg.clock.to_sec()
+
+    def _odom(self, msg) -> None:
+        p = msg.pose.pose.position
+        if self._last_xy is not None:
+            self.distance += math.hypot(p.x - self._last_xy[0], p.y - self._last_xy[1])
+        self._last_xy = (p.x, p.y)
+
+    def _objects(self, msg) -> None:
+        self.objects = msg
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.unregister()
+
+
+def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
+                   timeout: float) -> Result:
+    from tms_msg_ts.srv import ts_req
+
+    result = Result(exp)
+    log = run_dir / f"{exp.scenario}_bringup.log"
+    cmd = ["rosrun", "tms_bringup", "bringup", "--scenario", exp.scenario,
+           "--db", str(run_dir / f"{exp.scenario}_db.sqlite"), "--artifact-dir", str(run_dir),
+           "--timeout", "60"]
+    if fast:
+        cmd.append("--fast")
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    follow = None
+    try:
+        deadline = time.monotonic() + 90
+        while "tms_bringup: ready" not in log.read_text(errors="replace"):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                result.outcome = "failed to start"
+                result.message = log.read_text(errors="replace")[-1500:]
+                return result
+            time.sleep(0.1)
+        follow = Follow(rospy, exp.robot)
+        time.sleep(0.5)  # let the subscriptions connect before the run starts
+        wall0, sim0 = time.monotonic(), follow.sim_now
+        resp = rospy.ServiceProxy("/tms_ts_master", ts_req)(
+            task_id=exp.task_id, robot_id=exp.robot_id, object_id=exp.object_id,
+            user_id=exp.user_id)
+        if resp.result != 1:
+            result.outcome, result.message = "rejected", resp.message
+            return result
+        print(f"    {resp.message}", flush=True)
+        follow.follow(resp.run_id)
+        if not follow.done.wait(timeout):
+            result.outcome, result.message = "timed out", f"no end within {timeout:g} s"
+            return result
+        result.outcome = follow.tracker.outcome
+        result.message = follow.tracker.reason
+        result.wall_time = time.monotonic() - wall0
+        result.sim_time = follow.sim_now - sim0
+        result.distance = follow.distance
+        result.handed_over = handed_over(follow.objects, exp)
+        return result
+    finally:
+        if follow is not None:
+            follow.close()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+
+
+def handed_over(objects, exp: Experiment) -> str:
+    """Where the object is at the end, as the simulator sees it (ground truth)."""
+    if objects is None:
+        return "unknown"
+    for obj in objects.objects:
+        if obj.id == exp.object_id:
+            p = obj.pose.position
+            where = f"held by {obj.held_by}" if obj.held_by else (
+                f"on furniture {obj.furniture_id}" if obj.furniture_id else "free")
+            return f"{obj.name} at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) m, {where}"
+    return "not in the world"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
+    p.add_argument("--realtime", action="store_true", help="simulate in real time (default: fast)")
+    p.add_argument("--only", choices=[e.scenario for e in EXPERIMENTS], action="append",
+                   help="run only this experiment (repeatable)")
+    p.add_argument("--out", default=os.environ.get("TMS_BAGS_DIR", "bags"),
+                   help="folder for the run's artefacts")
+    p.add_argument("--timeout", type=float, default=600.0, help="wall seconds per experiment")
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+
+    run_dir = Path(args.out) / (time.strftime("%Y%m%d-%H%M%S") + "_demo")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    os.environ["ROS_MASTER_URI"] = f"http://127.0.0.1:{port}"
+    os.environ.setdefault("ROS_HOSTNAME", "127.0.0.1")
+    master = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    results: list[Result] = []
+    try:
+        import rosgraph
+
+        deadline = time.monotonic() + 20
+        while not rosgraph.is_master_online():
+            if time.monotonic() > deadline:
+                print("demo: roscore did not start", file=sys.stderr)
+                return 1
+            time.sleep(0.1)
+        import rospy
+
+        rospy.init_node("tms_demo", anonymous=True, disable_signals=True)
+        print(f"demo: master {os.environ['ROS_MASTER_URI']}, artefacts in {run_dir}", flush=True)
+        for exp in EXPERIMENTS:
+            if args.only and exp.scenario not in args.only:
+                continue
+            print(f"\n== {exp.title} (scenario {exp.scenario}, robot {exp.robot_id}) ==",
+                  flush=True)
+            results.append(run_experiment(rospy, exp, run_dir, not args.realtime, args.timeout))
+    finally:
+        os.killpg(master.pid, signal.SIGINT)
+        try:
+            master.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(master.pid, signal.SIGKILL)
+    print("\n== summary ==")
+    for r in results:
+        print(f"{r.experiment.title}: {r.outcome}"
+              + (f" - {r.message}" if r.message and r.outcome != 'succeeded' else ""))
+        if r.outcome == "succeeded":
+            print(f"    sim {r.sim_time:.1f} s, wall {r.wall_time:.1f} s, "
+                  f"driven {r.distance:.2f} m; {r.handed_over}")
+    ok = bool(results) and all(r.outcome == "succeeded" for r in results)
+    print("demo: " + ("both experiments succeeded" if ok else "FAILED"))
+    return 0 if ok else 1
