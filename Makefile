@@ -38,6 +38,7 @@ test: setup
 
 bench: setup
 	$(ENV) python tests/bench/bench_ts.py
+	$(ENV) python tests/bench/bench_sim.py
 
 demo: setup
 	$(ENV) rosrun tms_bringup demo
