@@ -95,8 +95,9 @@ def test_seed_approach_poses(store):
     assert big["smartpal5_1"] == pytest.approx((1.90, 3.40, math.pi / 2), abs=1e-4)
     assert big["kxp"] == pytest.approx((2.10, 3.30, math.pi / 2), abs=1e-4)
     small = approach_poses(store.definition(6003)["etcdata"])
-    assert list(small) == ["kxp"]
+    assert set(small) == {"kxp", "smartpal5_1"}
     assert small["kxp"] == pytest.approx((6.70, 1.90, math.pi / 2), abs=1e-4)
+    assert small["smartpal5_1"] == pytest.approx((6.50, 2.08, math.pi / 2), abs=1e-4)
 
 
 def test_seed_objects_placed_on_furniture(store):

@@ -78,7 +78,7 @@ def start_simulator(kind, log_dir):
         log.close()
         return proc
     return rosrun("tms_sim", "tms_sim_bridge", name="tms_sim_bridge",
-                  params={"scenario": "default", "realtime": "false", "vicon_rate": 20,
+                  params={"scenario": "shelf_fetch", "realtime": "false", "vicon_rate": 20,
                           "cmd_timeout": 0.1},
                   log=log_dir / "sim.log")
 

@@ -358,7 +358,7 @@ def shared_ik(prof):
     return _IK[prof.id]
 
 
-def make_rp(room, scenario="default", fail=None, sim_fail=None, stuck=(), **cfg):
+def make_rp(room, scenario="shelf_fetch", fail=None, sim_fail=None, stuck=(), **cfg):
     db = scenario_db(scenario)
     shapes = room.shapes()  # including the wagon where the world file has it
     robots = {rid: FakeRobot(p, db, shapes, fail=(fail or {}).get(rid), stuck=rid in stuck)
@@ -378,7 +378,7 @@ def dist_to_goal(db, rid, goal):
 
 @pytest.fixture(scope="module")
 def db():
-    return scenario_db("default")
+    return scenario_db("shelf_fetch")
 
 
 @pytest.mark.parametrize("prof,expected", [(SMARTPAL5, (4.90, 1.65, PI)),
@@ -415,8 +415,8 @@ def test_goal_person_facing_them(db):
     ([6010.5], SMARTPAL5, "argument 0 = 6010.5 is not an entity id"),
     ([6099], SMARTPAL5, "unknown id 6099"),
     ([7099], SMARTPAL5, "unknown object id 7099"),
-    ([6003], SMARTPAL5, "6003 \\(small_table\\) has no approach pose for robot smartpal5_1"),
-    ([7003], SMARTPAL5, "no approach pose for robot smartpal5_1"),
+    ([6001], SMARTPAL5, "6001 \\(big_sofa\\) has no approach pose for robot smartpal5_1"),
+    ([6002], KXP, "no approach pose for robot kxp"),
     ([6019], KXP, "6019 \\(wagon\\) has no approach pose for robot kxp"),
     ([5001], KXP, "cannot move to space 5001"),
     ([6010, 1], KXP, "expected one entity id"),
@@ -427,7 +427,7 @@ def test_goal_errors(db, args, prof, match):
 
 
 def test_goal_object_not_placed_or_held():
-    db = scenario_db("default")
+    db = scenario_db("shelf_fetch")
     db.put(7004, 0, x=1.0, y=1.0, z=0.0, place=0, state=1)
     with pytest.raises(GoalError, match="object 7004 \\(greentea_bottle\\) is not placed"):
         resolve_move([7004], SMARTPAL5, db)
@@ -506,7 +506,7 @@ def test_handover_geometry():
 
 
 def test_fetch_smartpal_move_grasp_give(room):
-    rp, db, robots, sim = make_rp(room, "default")
+    rp, db, robots, sim = make_rp(room, "shelf_fetch")
     bot = robots[2002]
     out = rp.execute(9001, 2002, [7001])
     assert out.result == 1, out.message
@@ -562,7 +562,7 @@ def test_fetch_kxp_move_grasp_give(room):
 
 
 def test_random_move_and_sensing(room):
-    rp, db, robots, _ = make_rp(room, "default", seed=3)
+    rp, db, robots, _ = make_rp(room, "shelf_fetch", seed=3)
     start = db.current(2002, VICON)
     out = rp.execute(9006, 2002, [7001])
     assert out.result == 1, out.message
@@ -574,7 +574,7 @@ def test_random_move_and_sensing(room):
     out = rp.execute(9007, 2006, [])
     assert out.result == 1 and out.val[:2] == pytest.approx([4.70, 0.80])
     # the same seed picks the same pose
-    rp2, db2, _, _ = make_rp(room, "default", seed=3)
+    rp2, db2, _, _ = make_rp(room, "shelf_fetch", seed=3)
     rp2.execute(9006, 2002, [7001])
     end2 = db2.current(2002, VICON)
     assert (end2["x"], end2["y"]) == pytest.approx((end["x"], end["y"]))
@@ -595,7 +595,7 @@ def test_random_move_and_sensing(room):
     (9007, 2002, [6099], "unknown id 6099"),
 ])
 def test_failures_give_result_0_and_a_stopped_robot(room, command, robot, args, match):
-    rp, db, robots, _ = make_rp(room, "default")
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
     out = rp.execute(command, robot, args)
     assert out.result == 0 and out.val == []
     assert re.search(match, out.message), out.message
@@ -617,7 +617,7 @@ def test_rc_error_stops_the_robot(room):
 
 
 def test_sim_attach_error_and_unreachable_grasp(room):
-    rp, db, robots, sim = make_rp(room, "default", sim_fail={"attach": "object too far"})
+    rp, db, robots, sim = make_rp(room, "shelf_fetch", sim_fail={"attach": "object too far"})
     assert rp.execute(9001, 2002, [7001]).result == 1
     out = rp.execute(9002, 2002, [7001])
     assert out.result == 0 and "object too far" in out.message and robots[2002].stops == 1
@@ -629,14 +629,14 @@ def test_sim_attach_error_and_unreachable_grasp(room):
 
 
 def test_final_approach_gives_up_when_the_pose_does_not_follow(room):
-    rp, db, robots, _ = make_rp(room, "default", stuck={2002}, max_corrections=3)
+    rp, db, robots, _ = make_rp(room, "shelf_fetch", stuck={2002}, max_corrections=3)
     out = rp.execute(9001, 2002, [7001])
     assert out.result == 0 and "did not arrive" in out.message and "3 corrections" in out.message
     assert robots[2002].stops == 1
 
 
 def test_no_vicon_pose(room):
-    rp, db, robots, _ = make_rp(room, "default")
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
     db.store.close()
     db.store = Store(":memory:")  # seeded definitions, but no VICON data
     out = rp.execute(9001, 2006, [6010])
@@ -644,7 +644,7 @@ def test_no_vicon_pose(room):
 
 
 def test_busy_robot_is_refused_and_robots_run_in_parallel(room):
-    rp, db, robots, _ = make_rp(room, "default")
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
     gate, entered = threading.Event(), threading.Event()
     bot = robots[2002]
     original = bot.move_relative
@@ -791,7 +791,7 @@ class SimRc:
         self.stops += 1
 
 
-@pytest.mark.parametrize("scenario,prof,person", [("default", SMARTPAL5, (6.5, 1.0)),
+@pytest.mark.parametrize("scenario,prof,person", [("shelf_fetch", SMARTPAL5, (6.5, 1.0)),
                                                   ("kxp_fetch", KXP, (1.25, 3.0))],
                          ids=["smartpal", "kxp"])
 def test_fetch_in_the_simulated_room(room, scenario, prof, person):

@@ -192,7 +192,7 @@ def failures_stop_the_robot(s: System, rid: int, name: str) -> None:
 class TestSmartPal:
     @pytest.fixture(scope="class")
     def s(self, rospy_node, tmp_path_factory):
-        system = _system(rospy_node, tmp_path_factory, "default")
+        system = _system(rospy_node, tmp_path_factory, "shelf_fetch")
         yield system
         system.stop()
 

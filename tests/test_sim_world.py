@@ -34,7 +34,7 @@ ROBOTS = {  # name -> (movable joints, base DOF, total DOF, size x y z, mass)
 @pytest.fixture(scope="module")
 def world():
     """The default scenario, shared by tests that only read it."""
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     w.step(24)
     yield w
     w.close()
@@ -95,7 +95,7 @@ def test_both_robots_have_the_issue_dof_names_sizes_and_masses(world):
 
 def test_robot_reach_is_plausible():
     """SmartPal V's hand reaches ~0.6 m from a 1.1 m shoulder; the Katana ~0.6 m from 0.6 m."""
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         for robot, link, shoulder_link, up in (
                 ("smartpal5_1", "r_hand_link", "r_arm_link1", {}),
@@ -141,8 +141,9 @@ def test_every_spec_furniture_piece_is_at_its_position(world):
 
 
 def test_objects_person_and_scenarios():
-    assert {"default", "smartpal_fetch", "kxp_fetch"} <= set(scenario_names())
-    expect = {"default": (6010, (5.50, 1.50, PI), (4.70, 0.80, 0.0), (6.50, 1.00, PI)),
+    assert {"default", "shelf_fetch", "smartpal_fetch", "kxp_fetch"} <= set(scenario_names())
+    expect = {"default": (6003, (5.50, 1.50, PI), (4.70, 0.80, 0.0), (6.50, 1.00, PI)),
+              "shelf_fetch": (6010, (5.50, 1.50, PI), (4.70, 0.80, 0.0), (6.50, 1.00, PI)),
               "smartpal_fetch": (6010, (5.50, 1.50, PI), None, (6.50, 1.00, PI)),
               "kxp_fetch": (6003, None, (4.70, 0.80, 0.0), (1.25, 3.00, -PI / 4))}
     for name, (fid, sp, kxp, person) in expect.items():
@@ -215,7 +216,7 @@ def test_a_scenario_file_added_by_a_user_is_used(tmp_path):
 
 
 def test_a_base_driven_into_the_shelf_stops_before_touching_it():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         # SmartPal faces -x, straight at the shelf (front face at x = 4.28)
         drive(w, "smartpal5_1", 0.3, 0.0, 0.0, 6.0)
@@ -234,7 +235,7 @@ def test_a_base_driven_into_the_shelf_stops_before_touching_it():
 
 
 def test_kxp_turns_in_place_ignores_vy_and_stops_at_a_partition():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         drive(w, "kxp", 0.0, 0.3, 0.0, 1.0)  # differential: no sideways motion
         assert w.base_pose("kxp") == pytest.approx((4.70, 0.80, 0.0))
@@ -250,7 +251,7 @@ def test_kxp_turns_in_place_ignores_vy_and_stops_at_a_partition():
 
 
 def test_twist_is_clamped_and_dropped_after_the_watchdog_timeout():
-    w = SimWorld(scenario="default", cmd_timeout=0.5)
+    w = SimWorld(scenario="shelf_fetch", cmd_timeout=0.5)
     try:
         w.set_cmd_vel("kxp", 5.0, 0.0, 0.0)  # limited to 0.7 m/s, then 0.5 s of motion
         w.step(int(2 * w.rate))
@@ -267,7 +268,7 @@ def test_twist_is_clamped_and_dropped_after_the_watchdog_timeout():
 
 
 def test_joint_targets_are_reached_within_limits_and_velocity_limits():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         targets = {"waist_yaw": 0.3, "waist_pitch": 0.4, "r_arm_j1": -1.2, "r_arm_j2": -0.3,
                    "r_arm_j4": -1.0, "r_arm_j6": 0.5, "r_gripper_joint": 0.8}
@@ -331,7 +332,7 @@ def test_link_transforms_are_relative_to_base_link(world):
 
 
 def test_an_attached_object_follows_the_hand_and_can_be_released():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         with pytest.raises(SimError, match="chipstar_red is .* farther than max_distance"):
             w.attach("smartpal5_1", "r_hand_link", "chipstar_red", 0.05)
@@ -413,7 +414,7 @@ def test_handing_an_object_to_the_person_keeps_it_at_their_hand(tmp_path):
 def test_odometry_drifts_only_when_configured():
     out = {}
     for drift in (0.0, 0.05):
-        w = SimWorld(scenario="default", odom_drift=drift, seed=1)
+        w = SimWorld(scenario="shelf_fetch", odom_drift=drift, seed=1)
         try:
             drive(w, "kxp", 0.5, 0.0, 0.0, 2.0)
             drive(w, "kxp", 0.0, 0.0, 0.5, 2.0)
@@ -434,7 +435,7 @@ def test_odometry_drifts_only_when_configured():
 
 
 def test_vicon_noise_dropout_and_subjects():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         assert w.vicon_subjects == ["smartpal5_1", "kxp", "wagon", "person_1"]
         pos, q = w.vicon_pose("kxp")
@@ -445,7 +446,7 @@ def test_vicon_noise_dropout_and_subjects():
             w.vicon_pose("chipstar_red")
     finally:
         w.close()
-    w = SimWorld(scenario="default", vicon_noise=0.01, vicon_dropout=0.3, seed=5)
+    w = SimWorld(scenario="shelf_fetch", vicon_noise=0.01, vicon_dropout=0.3, seed=5)
     try:
         got = [w.vicon_pose("kxp") for _ in range(2000)]
         kept = [g[0] for g in got if g is not None]
@@ -458,7 +459,7 @@ def test_vicon_noise_dropout_and_subjects():
 
 def test_same_seed_same_run_other_seed_other_noise():
     def run(seed: int) -> tuple:
-        w = SimWorld(scenario="default", seed=seed, odom_drift=0.02, vicon_noise=0.005,
+        w = SimWorld(scenario="shelf_fetch", seed=seed, odom_drift=0.02, vicon_noise=0.005,
                      vicon_dropout=0.2)
         try:
             vic = []
@@ -481,7 +482,7 @@ def test_same_seed_same_run_other_seed_other_noise():
 
 
 def test_contact_between_an_arm_and_furniture_is_detected():
-    w = SimWorld(scenario="default")
+    w = SimWorld(scenario="shelf_fetch")
     try:
         drive(w, "smartpal5_1", 0.3, 0.0, 0.0, 4.0)  # up to the shelf, stopped by prevention
         assert w.contact_events == 0
@@ -508,13 +509,13 @@ def brown_fraction(img: np.ndarray) -> float:
     return float(brown.mean())
 
 
-def test_render_shows_the_brown_shelf(world):
+def test_render_shows_the_brown_shelf_and_desk(world):
     img = world.render("shelf", 96, 72)
     assert img.shape == (72, 96, 3) and img.dtype == np.uint8
     assert img.std() > 10  # not a blank image
     assert brown_fraction(img) > 0.03
-    away = world.render("small_table", 96, 72)  # looks the other way: no brown shelf
-    assert brown_fraction(away) < brown_fraction(img) / 3
+    desk = world.render("small_table", 96, 72)  # the brown desk of the KXP experiment
+    assert brown_fraction(desk) > 0.03 and not np.array_equal(desk, img)
     over = world.render("", 64, 48)
     assert over.shape == (48, 64, 3)
     png = encode_png(img)

@@ -94,7 +94,7 @@ def start_simulator(kind, base):
         sim_log.close()
         return proc
     return rosrun("tms_sim", "tms_sim_bridge", name="tms_sim_bridge",
-                  params={"scenario": "default", "realtime": "false", "vicon_rate": 50},
+                  params={"scenario": "shelf_fetch", "realtime": "false", "vicon_rate": 50},
                   log=base / "sim.log")
 
 

@@ -21,8 +21,9 @@ furniture:
      rgba: [0.30, 0.38, 0.45, 1.0], surface: 0.42}
   # deep enough that KXP's Katana reaches a can at its near edge from its approach pose
   # (6.70, 1.90, pi/2)
+  # the brown desk of the KXP experiment (paper section 4.2)
   - {id: 6003, name: small_table, size: [0.80, 1.00, 0.45], x: 6.80, y: 3.00, yaw: 0.0,
-     rgba: [0.85, 0.80, 0.70, 1.0], surface: 0.45}
+     rgba: [0.50, 0.32, 0.18, 1.0], surface: 0.45}
   - {id: 6004, name: tv_table, size: [1.20, 0.40, 0.50], x: 6.80, y: 0.20, yaw: pi,
      rgba: [0.25, 0.25, 0.28, 1.0], surface: 0.50}
   # partitions: 0.9 / 0.7 / 0.9 m wide, 1.05 m high, 0.04 m thick; 6007 and 6008 form a wall

@@ -56,7 +56,8 @@ furniture:
     x: 6.80
     y: 3.00
     place: 5001
-    approach: {kxp: [6.70, 1.90, pi/2]}
+    # kxp's pose is the original DB's; smartpal5_1's is ours (the default scenario lets either fetch)
+    approach: {kxp: [6.70, 1.90, pi/2], smartpal5_1: [6.50, 2.08, pi/2]}
     aliases: [small table, 小さいテーブル]
   - {id: 6004, name: tv_table, x: 6.80, y: 0.20, ry: pi, place: 5001, aliases: [tv table]}
   # partitions: 1050 x 900, 1050 x 700, 1050 x 900 mm
