@@ -1,5 +1,5 @@
 # ROS-TMS task management workspace.
-#   make demo   set up if needed, then run the paper's fetch experiments (arrives with the simulation)
+#   make demo   set up if needed, then run the paper's two fetch experiments in simulation
 #   make test   set up if needed, then run the whole suite
 #   make setup  apt packages, .venv with pinned PyPI packages, catkin_make (idempotent)
 #   make bench  benchmarks, printed as a table

@@ -185,6 +185,14 @@ def test_cmd_vel_moves_the_robot_and_the_watchdog_stops_it(bridge):
             return vicon.msg.transform.translation.x == pytest.approx(x1, abs=1e-6)
         wait_for(stays_put, 20.0, interval=0.0, what="kxp to stay stopped")
         assert odom.msg.twist.twist.linear.x == 0.0
+        # back to about where it started, so later tests find the room as the scenario has it
+        cmd.linear.x = -0.3
+
+        def back() -> bool:
+            pub.publish(cmd)
+            return vicon.msg.transform.translation.x < x0 + 0.05
+        wait_for(back, 30.0, interval=0.05, what="kxp to drive back")
+        wait_for(stays_put, 20.0, interval=0.0, what="kxp to stay stopped again")
     finally:
         pub.unregister()
         vicon.close()

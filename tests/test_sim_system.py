@@ -79,7 +79,8 @@ def run_fetch(rospy_node, tmp_path, scenario: str) -> dict:
             "robot_vicon": watch.vicon[robot].transform.translation,
             "robot_db": db_pose,
             "contacts": watch.status.contact_events - events_before,
-            "labels": [e.label for e in log.events[resp.run_id] if e.event == "started"],
+            "labels": [e.label for e in log.wait_events(resp.run_id, 6) if e.event == "started"]
+            if final.state == "succeeded" else [],
         }
     finally:
         if watch:

@@ -190,9 +190,12 @@ def test_odometry_is_written_in_the_room_frame(rospy_node, system):
 
 def test_wagon_and_person_marker(system):
     db, topics, _ = system
+    # standing subjects are written at least once a second (sim); wait for the first write
+    wait_for(lambda: close_to(db.current(6019, sensor=3001), topics.poses["wagon"])
+             and close_to(db.current(1001, sensor=3001), topics.poses["person_1"]), 30,
+             what="the wagon's and the person's VICON poses in the DB")
     wagon, person = db.current(6019, sensor=3001), db.current(1001, sensor=3001)
-    assert close_to(wagon, topics.poses["wagon"]) and wagon.type == "furniture"
-    assert close_to(person, topics.poses["person_1"]) and person.type == "person"
+    assert wagon.type == "furniture" and person.type == "person"
     assert person.z == pytest.approx(1.60, abs=0.01)  # the smart-glasses marker at head height
 
 

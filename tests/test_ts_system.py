@@ -55,7 +55,7 @@ def test_paper_example_call_sequence(rospy_node, log, rp, system):
     states = log.states(resp.run_id)
     assert states[0] == "queued" and "running" in states and states[-1] == "succeeded"
     assert (final.done, final.total) == (3, 3)
-    labels = [e.label for e in log.events[resp.run_id] if e.event == "started"]
+    labels = [e.label for e in log.wait_events(resp.run_id, 6) if e.event == "started"]
     assert labels == ["move", "grasp", "give"]
     scripts = list(system.artifact_dir.glob(f"run_{resp.run_id:04d}_*.py"))
     assert len(scripts) == 1
@@ -116,7 +116,7 @@ def test_aborting_subtask_aborts_run_and_next_run_succeeds(rospy_node, log, rp):
     assert final.state == "aborted"
     assert "grasp" in final.message and "gripper could not close" in final.message
     assert [c[0] for c in calls(rp)] == [9001, 9002]  # give never ran
-    ends = [e for e in log.events[resp.run_id] if e.event != "started"]
+    ends = [e for e in log.wait_events(resp.run_id, 4) if e.event != "started"]
     assert [(e.label, e.event) for e in ends] == [("move", "succeeded"), ("grasp", "aborted")]
     rp.fail = {}
     _, final = run_ok(rospy_node, log, 8001, ROBOT_SP5, CHIPSTAR, USER)
@@ -128,7 +128,7 @@ def test_abort_in_parallel_preempts_sibling(rospy_node, log, rp):
     rp.fail = {9006: "no free space to move to"}
     resp, final = run_ok(rospy_node, log, 8003, ROBOT_SP5, CHIPSTAR)
     assert final.state == "aborted" and "no free space" in final.message
-    ends = {e.label: e.event for e in log.events[resp.run_id] if e.event != "started"}
+    ends = {e.label: e.event for e in log.wait_events(resp.run_id, 4) if e.event != "started"}
     assert ends == {"random_move": "aborted", "sensing": "preempted"}
 
 

@@ -51,6 +51,19 @@ class StatusLog:
                                        f"states seen: {seen}")
                 self.cond.wait(left)
 
+    def wait_events(self, run_id: int, count: int, timeout: float = 10.0) -> list:
+        """The run's subtask events once ``count`` have arrived: events and statuses come on
+        two topics, so the final status may overtake the last events."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while len(self.events.get(run_id, [])) < count:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"run {run_id}: {len(self.events.get(run_id, []))} "
+                                       f"of {count} subtask events within {timeout} s")
+                self.cond.wait(left)
+            return list(self.events[run_id])
+
     def states(self, run_id: int) -> list[str]:
         with self.cond:
             return [m.state for m in self.status.get(run_id, [])]
