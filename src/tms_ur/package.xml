@@ -7,6 +7,7 @@
   <license>BSD</license>
   <buildtool_depend>catkin</buildtool_depend>
   <depend>rospy</depend>
+  <depend>std_msgs</depend>
   <depend>tms_msg_db</depend>
   <depend>tms_msg_ts</depend>
 </package>

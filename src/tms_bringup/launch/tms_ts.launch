@@ -1,4 +1,5 @@
-<!-- Database and task scheduler of ROS-TMS (nothing robot-side: serve /rp_cmd yourself).
+<!-- Database, task scheduler and text requests of ROS-TMS (nothing robot-side: serve /rp_cmd
+     yourself).
      roslaunch tms_bringup tms_ts.launch [db_path:=/path/db.sqlite] [artifact_dir:=/path] -->
 <launch>
   <!-- empty = the nodes' defaults: $ROS_HOME/tms_db.sqlite, $TMS_BAGS_DIR/<start time>_tms_ts -->
@@ -20,4 +21,7 @@
     <param name="subtask_timeout" value="$(arg subtask_timeout)"/>
     <param name="service_wait_timeout" value="$(arg service_wait_timeout)"/>
   </node>
+
+  <!-- plain-text requests: rostopic pub /tms_ur/request_text std_msgs/String "data: '...'" -->
+  <node pkg="tms_ur" type="tms_ur_text" name="tms_ur_text" output="screen"/>
 </launch>
