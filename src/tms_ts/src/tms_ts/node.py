@@ -133,6 +133,10 @@ class RosReporter:
         with self._lock:
             done, total = self._progress.get(run.run_id, (0, _total_of(run)))
         self.status(run, run.state, [], done, total, run.message or run.state)
+        if run.state in FINAL_STATES:
+            log = rospy.loginfo if run.state == "succeeded" else rospy.logwarn
+            log("run %d (task %d on robot %d) %s: %s", run.run_id, run.task_id, run.robot_id,
+                run.state, run.message)
 
     def event(self, run: Run, label: str, command: int, args: list[float], event: str,
               message: str, duration: float) -> None:
