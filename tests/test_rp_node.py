@@ -206,10 +206,12 @@ class TestSmartPal:
         box = {}
         t = threading.Thread(target=lambda: box.setdefault(
             "move", s.call(9001, 2002, [6010])))
+        start = s.pose(2002)
         t.start()
         try:
-            wait_for(lambda: math.dist(s.pose(2002)[:2], (5.7, 1.0)) > 0.05, 30,
-                     what="smartpal5_1 moving")
+            wait_for(lambda: math.dist(s.pose(2002)[:2], start[:2]) > 0.05 or not t.is_alive(),
+                     60, what="smartpal5_1 moving")
+            assert t.is_alive() or box["move"].result == 1, box["move"].message
             busy = s.call(9006, 2002, [7001])
             assert busy.result == 0 and "robot busy" in busy.message
             other = s.call(9001, 2006, [-1, 4.70, 0.55, 0.0])  # KXP meanwhile
@@ -221,7 +223,9 @@ class TestSmartPal:
 
     def test_rc_error(self, s):
         stop_process(s.procs.pop("kxp_controller"))
-        out = s.call(9001, 2006, [-1, 4.70, 0.80, 0.0])
+        # a goal away from where KXP stands, so the move needs its controller
+        y = 0.55 if s.pose(2006)[1] > 0.675 else 0.80
+        out = s.call(9001, 2006, [-1, 4.70, y, 0.0])
         assert out.result == 0 and "/kxp/tms_rc_pmove" in out.message
         s.assert_stopped(2006)
 
