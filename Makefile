@@ -44,7 +44,7 @@ demo: setup
 	$(ENV) rosrun tms_bringup demo
 
 lint: setup
-	$(ENV) ruff check src tests
+	$(ENV) ruff check src tests src/*/scripts/*
 
 clean:
 	rm -rf build devel $(VENV) src/CMakeLists.txt
