@@ -57,6 +57,27 @@ class Master:
     def stop(self) -> None:
         if self.proc and self.proc.poll() is None:
             stop_process(self.proc)
+        kill_strays(self.uri)
+
+
+def kill_strays(master_uri: str) -> list[int]:
+    """SIGKILL what is still running against ``master_uri`` (found by its environment).
+
+    roslaunch starts each node in a session of its own, so a bringup killed before it finished
+    shutting down leaves orphans; they must not outlive the test session that started them.
+    """
+    needle = f"ROS_MASTER_URI={master_uri}".encode()
+    killed = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                os.kill(int(entry.name), signal.SIGKILL)
+                killed.append(int(entry.name))
+        except (OSError, ProcessLookupError):
+            continue
+    return killed
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> None:

@@ -109,7 +109,8 @@ class TmsSystem:
 
     def stop(self) -> None:
         if self.proc is not None:
-            stop_process(self.proc, timeout=15)
+            # roslaunch gives each node 15 s for SIGINT, then SIGTERM: let it finish its job
+            stop_process(self.proc, timeout=45)
 
 
 def request(rospy, task_id: int, robot_id: int = 0, object_id: int = 0, user_id: int = 0,
