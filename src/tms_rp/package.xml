@@ -8,6 +8,7 @@
   <buildtool_depend>catkin</buildtool_depend>
   <depend>rospy</depend>
   <depend>std_msgs</depend>
+  <depend>geometry_msgs</depend>
   <depend>tms_msg_db</depend>
   <depend>tms_msg_rp</depend>
   <depend>tms_msg_rc</depend>

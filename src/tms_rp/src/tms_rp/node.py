@@ -20,11 +20,13 @@ from pathlib import Path
 from typing import Any
 
 import rospy
+from geometry_msgs.msg import TransformStamped
 
 from tms_db.client import DbClient, DbUnavailable, to_record
 from tms_db.store import blank_record
 from tms_msg_db.msg import Tmsdb, TmsdbStamped
 from tms_msg_rc.srv import rc_robot_control, tms_rc_katana, tms_rc_pmove
+from tms_msg_rp.msg import RpCmdEvent
 from tms_msg_rp.srv import rp_cmd, rp_cmdResponse
 from tms_msg_sim.srv import Attach, Detach
 from tms_rp.commands import RobotPlanning, RpConfig
@@ -32,6 +34,7 @@ from tms_rp.grid_map import load_room
 from tms_rp.ik import ArmIk
 from tms_rp.interfaces import DbUnavailableError, RcError, Record, SimError
 from tms_rp.robots import PROFILES, RobotProfile
+from tms_rp.trip import TripMeter
 
 SMARTPAL_GRIPPER_OPEN = 0.8  # rad; the URDF allows 0 (closed) .. 1
 
@@ -348,15 +351,40 @@ class RpNode:
                                   cfg, log=rospy.loginfo)
         for problem in self.core.preload():
             rospy.logerr("tms_rp: no IK: %s", problem)
+        # services are not recordable: every call also goes out as an event, with the metres
+        # the robot's base travelled during it (from its VICON poses)
+        self.trips = TripMeter()
+        self._vicon_subs = [
+            rospy.Subscriber(f"/vicon/{p.name}/{p.name}", TransformStamped, self._on_vicon,
+                             callback_args=p.name, queue_size=10)
+            for p in PROFILES.values()]
+        self.event_pub = rospy.Publisher("tms_rp/cmd_event", RpCmdEvent, queue_size=100)
         self.service = rospy.Service("rp_cmd", rp_cmd, self.handle)
         rospy.loginfo("tms_rp: serving rp_cmd for %s; map %s",
                       ", ".join(f"{p.id} {p.name}" for p in PROFILES.values()), world)
 
+    def _on_vicon(self, msg: Any, robot: str) -> None:
+        t = msg.transform.translation
+        self.trips.add(robot, t.x, t.y)
+
     def handle(self, req: Any) -> rp_cmdResponse:
+        prof = PROFILES.get(int(req.robot_id))
+        trip0 = self.trips.reading(prof.name) if prof else 0.0
+        start, wall0 = rospy.Time.now(), time.monotonic()
         out = self.core.execute(int(req.command), int(req.robot_id), list(req.arg))
         if not out.result:
             rospy.logwarn("tms_rp: %d for %d failed: %s", req.command, req.robot_id, out.message)
-        return rp_cmdResponse(result=out.result, val=list(out.val), message=out.message)
+        resp = rp_cmdResponse(result=out.result, val=list(out.val), message=out.message)
+        ev = RpCmdEvent(command=req.command, robot_id=req.robot_id, arg=list(req.arg),
+                        result=resp.result, val=resp.val, message=resp.message, start=start,
+                        end=rospy.Time.now(), wall_duration=time.monotonic() - wall0,
+                        path_length=(self.trips.reading(prof.name) - trip0) if prof else 0.0)
+        ev.header.stamp = ev.end
+        try:
+            self.event_pub.publish(ev)
+        except rospy.ROSException as exc:  # shutting down
+            rospy.logdebug("tms_rp: cmd event not published: %s", exc)
+        return resp
 
     def close(self) -> None:
         self.core.close()

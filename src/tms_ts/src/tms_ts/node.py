@@ -3,7 +3,8 @@
 Services: ``tms_ts_master`` (tms_msg_ts/ts_req), ``tms_ts/cancel`` (ts_cancel),
 ``tms_ts_state_control`` (ts_state_control, the timing control). Topics: ``tms_ts/task_status``
 (TaskStatus, at every change), ``tms_ts/subtask_event`` (SubtaskEvent), ``tms_ts/script``
-(TaskScript, each run's emitted SMACH script).
+(TaskScript, each run's emitted SMACH script), ``tms_ts/request_event`` (TsRequestEvent, each
+served ts_req call with its response, so that a rosbag holds the requests).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from collections import deque
 import rospy
 
 from tms_db.client import DbClient, DbError, DbUnavailable
-from tms_msg_ts.msg import SubtaskEvent, TaskScript, TaskStatus
+from tms_msg_ts.msg import SubtaskEvent, TaskScript, TaskStatus, TsRequestEvent
 from tms_msg_ts.srv import (
     ts_cancel,
     ts_cancelResponse,
@@ -112,6 +113,9 @@ class RosReporter:
             self.event_pub = rospy.Publisher("tms_ts/subtask_event", SubtaskEvent,
                                              queue_size=None)
             self.script_pub = rospy.Publisher("tms_ts/script", TaskScript, queue_size=None)
+            # services are not recordable: each ts_req call goes out as an event for rosbag
+            self.request_pub = rospy.Publisher("tms_ts/request_event", TsRequestEvent,
+                                               queue_size=None)
         self.out = OrderedPublisher()
         self._progress: dict[int, tuple[int, int]] = {}
         self._lock = threading.Lock()
@@ -143,6 +147,14 @@ class RosReporter:
         self.out.publish(self.event_pub, SubtaskEvent, rospy.Time.now(), dict(
             run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id, label=label,
             subtask_id=command, arg=args, event=event, message=message, duration=duration))
+
+    def request(self, req, resp, stamp: rospy.Time, wall_duration: float) -> None:
+        """One served ts_req call, request and response."""
+        self.out.publish(self.request_pub, TsRequestEvent, stamp, dict(
+            rostime=req.rostime, task_id=req.task_id, robot_id=req.robot_id,
+            object_id=req.object_id, user_id=req.user_id, place_id=req.place_id,
+            priority=req.priority, result=resp.result, message=resp.message,
+            run_id=resp.run_id, chosen_robot_id=resp.robot_id, wall_duration=wall_duration))
 
     def script(self, run: Run, text: str, path: str) -> None:
         self.out.publish(self.script_pub, TaskScript, rospy.Time.now(), dict(
@@ -189,6 +201,12 @@ class TaskSchedulerNode:
         rospy.loginfo("tms_ts_master ready; scripts of runs go to %s", artifact_dir)
 
     def handle_request(self, req) -> ts_reqResponse:
+        stamp, wall0 = rospy.Time.now(), time.monotonic()
+        resp = self._serve_request(req)
+        self.reporter.request(req, resp, stamp, time.monotonic() - wall0)
+        return resp
+
+    def _serve_request(self, req) -> ts_reqResponse:
         try:
             task = prepare(req, self.lookup)
         except RequestError as exc:
