@@ -14,4 +14,5 @@
   <depend>rosgraph_msgs</depend>
   <depend>tf2_msgs</depend>
   <depend>tms_msg_sim</depend>
+  <depend>tms_msg_ts</depend>
 </package>

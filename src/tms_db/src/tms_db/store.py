@@ -303,6 +303,12 @@ class Store:
             defn = db.execute("SELECT * FROM definitions WHERE id = ?", (id,)).fetchone()
         return [_inherit(_to_record(r), defn) for r in rows]
 
+    def current_all(self) -> dict[tuple[int, int], dict[str, Any]]:
+        """Every current row, keyed by (id, sensor): the state a run leaves behind."""
+        with self._lock:
+            rows = self._db().execute("SELECT * FROM current ORDER BY id, sensor").fetchall()
+        return {(r["id"], r["sensor"]): _to_record(r) for r in rows}
+
     def by_name(self, name: str) -> list[dict[str, Any]]:
         """ID-table rows whose name or an alias matches ``name`` (case-insensitive), merged
         with the latest current state where there is one."""

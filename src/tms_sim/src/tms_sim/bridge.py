@@ -14,6 +14,7 @@ mode the same events run back to back.
 from __future__ import annotations
 
 import collections
+import json
 import math
 import threading
 import time
@@ -152,6 +153,13 @@ class SimBridge:
             self._set_tf(t, (x, y, 0.0), yaw_quat(yaw))
             static.append(t)
         self.pub_tf_static.publish(TFMessage(transforms=static))
+        # the room this run happens in, for a recorded bag's readers (latched, once)
+        from std_msgs.msg import String
+
+        from tms_sim.describe import describe
+
+        self.pub_world = rospy.Publisher("/tms_sim/world", String, queue_size=1, latch=True)
+        self.pub_world.publish(String(data=json.dumps(describe(world))))
         S = rospy.Service
         self._services = [
             S("/tms_sim/set_joint_targets", SetJointTargets, self._srv_joints),
@@ -359,6 +367,39 @@ class SimBridge:
         self.pub_status.publish(m)
 
     # ------------------------------------------------------------------ the loop
+
+    def hold(self, param: str, timeout: float) -> bool:
+        """Wait (bounded) before the simulation runs while the ROS parameter ``param`` is true:
+        the bringup sets it until its recorder is connected to every publisher and recording, so
+        that a bag holds every message from the first. Services are served meanwhile.
+
+        The clock is published during the hold, at the first step's time (a recorder on sim time
+        opens its bag only once the clock is valid, i.e. non-zero). True if released in time.
+        """
+        rospy, w = self.rospy, self.world
+        if w.time <= 0.0:
+            w.step()  # nothing moves in one step; it makes the clock valid
+            self.steps_run += 1
+        self._clock.clock = self._stamp(w.time)
+        deadline = time.monotonic() + timeout
+        next_clock = 0.0
+        while not rospy.is_shutdown():
+            now = time.monotonic()
+            if now >= next_clock:  # /clock is not latched: repeat it for late subscribers
+                self.pub_clock.publish(self._clock)
+                if self._drive_rostime:
+                    rospy.rostime._set_rostime(self._clock.clock)
+                next_clock = now + 0.1
+            try:
+                if not rospy.get_param(param, False):
+                    return True
+            except (OSError, rospy.ROSException):
+                pass
+            if now > deadline:
+                return False
+            self._run_jobs()
+            time.sleep(0.01)
+        return True
 
     def run(self, max_sim_time: float = math.inf) -> None:
         """Step and publish until rospy shuts down (or sim time reaches max_sim_time)."""
