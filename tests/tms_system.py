@@ -85,13 +85,15 @@ class TmsSystem:
         self.db_path = tmp / "tms_db.sqlite"
         self.artifact_dir = tmp / "artifacts"
         self.log = tmp / "bringup.log"
+        self.bag_dir = tmp / "bags"
         self.launch_args = launch_args
         self.proc = None
 
     def start(self, timeout: float = 40.0) -> TmsSystem:
         self.tmp.mkdir(parents=True, exist_ok=True)
         self.proc = rosrun("tms_bringup", "bringup", "--db", str(self.db_path),
-                           "--artifact-dir", str(self.artifact_dir), *self.launch_args,
+                           "--artifact-dir", str(self.artifact_dir),
+                           "--bag-dir", str(self.bag_dir), *self.launch_args,
                            log=self.log)
         try:
             wait_for(self._ready, timeout, interval=0.05, what="tms_bringup: ready")
@@ -106,6 +108,14 @@ class TmsSystem:
             raise RuntimeError(f"bringup exited with {self.proc.returncode}:\n"
                                f"{self.log.read_text()[-3000:]}")
         return "tms_bringup: ready" in self.log.read_text(errors="replace")
+
+    @property
+    def bag_path(self) -> Path | None:
+        """The bag this bringup records (from its log), or None."""
+        for line in self.log.read_text(errors="replace").splitlines():
+            if line.startswith("tms_bringup: recording "):
+                return Path(line.split("tms_bringup: recording ", 1)[1].strip())
+        return None
 
     def stop(self) -> None:
         if self.proc is not None:

@@ -11,4 +11,7 @@
   <depend>tms_db</depend>
   <depend>tms_ts</depend>
   <depend>tms_ur</depend>
+  <exec_depend>rosbag</exec_depend>
+  <exec_depend>tms_sim</exec_depend>
+  <exec_depend>tms_ss</exec_depend>
 </package>

@@ -8,6 +8,11 @@
   <arg name="artifact_dir" default=""/>
   <arg name="vicon_rate" default="100"/>
   <arg name="subtask_timeout" default="300.0"/>
+  <!-- a ROS parameter that holds the simulation before its first step while true (the Python
+       bringup sets it until its rosbag recorder is connected to every publisher) -->
+  <arg name="hold_param" default=""/>
+  <!-- a frame of the room at each subtask event, into the bag -->
+  <arg name="snapshots" default="true"/>
 
   <param name="/use_sim_time" value="true"/>
 
@@ -24,7 +29,10 @@
     <!-- stop a base 0.1 s (sim) after its last cmd_vel: a controller starved of CPU in fast
          mode must not overshoot -->
     <param name="cmd_timeout" value="0.1"/>
+    <param name="hold_param" value="$(arg hold_param)"/>
   </node>
+  <node if="$(arg snapshots)" pkg="tms_sim" type="tms_sim_camera" name="tms_sim_camera"
+        output="screen"/>
 
   <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen" required="true"/>
   <node pkg="tms_ss" type="tms_ss_ic" name="tms_ss_ic" output="screen" required="true"/>

@@ -1,15 +1,24 @@
 """Python bringup of ROS-TMS, built on roslaunch's Python API.
 
-``rosrun tms_bringup bringup [--db PATH] [--artifact-dir DIR] [--launch FILE] [name:=value ...]``
-starts what ``tms_ts.launch`` starts (a master too, if none is running), waits until the
-services answer, prints ``tms_bringup: ready`` and runs until Ctrl-C or until a required node
-dies.
+``rosrun tms_bringup bringup [--sim] [--scenario X] [--db PATH] [--artifact-dir DIR]
+[--bag-dir DIR | --no-record] [--launch FILE] [name:=value ...]`` starts what ``tms_ts.launch``
+(or with ``--sim`` ``tms_sim.launch``) starts, waits until the services answer, prints
+``tms_bringup: ready`` and runs until Ctrl-C or until a required node dies.
+
+Every bringup records its run with Debian's ``rosbag record`` into ``<bag dir>/<start
+time>_<scenario>.bag`` (default bag dir ``$TMS_BAGS_DIR``, else ``~/.ros/tms_bags``). Order:
+repair the ``.bag.active`` files a crash left in the bag dir; a master (if none runs); the
+recorder, subscribed to the run's topics by explicit name; the nodes, with the simulator held
+before its first step; once the recorder is connected to every publisher, the simulator starts.
+A stop closes the nodes first, then the bag.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
+from pathlib import Path
 
 import rosgraph
 import roslaunch
@@ -77,10 +86,39 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--scenario", default="", help="scenario of the simulated room (with --sim)")
     p.add_argument("--fast", action="store_true",
                    help="simulate as fast as the machine allows instead of in real time")
+    p.add_argument("--bag-dir", default="",
+                   help="folder of the run's bag (default $TMS_BAGS_DIR or ~/.ros/tms_bags)")
+    p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--timeout", type=float, default=30.0,
                    help="seconds to wait for the services before giving up")
     p.add_argument("launch_args", nargs="*", help="extra launch arguments, name:=value")
     return p.parse_args(argv)
+
+
+HOLD_PARAM = "/tms_bringup/hold_sim"
+
+
+def default_bag_dir() -> Path:
+    env = os.environ.get("TMS_BAGS_DIR")
+    return Path(env) if env else Path(os.path.expanduser("~/.ros/tms_bags"))
+
+
+def wait_for_nodes(names: list[str], timeout: float) -> list[str]:
+    """Wait (bounded) until every node in ``names`` is registered; return the missing ones."""
+    master = rosgraph.Master("/tms_bringup")
+    deadline = time.monotonic() + timeout
+    missing = list(names)
+    while missing and time.monotonic() < deadline:
+        still = []
+        for name in missing:
+            try:
+                master.lookupNode(name)
+            except (rosgraph.MasterError, OSError):
+                still.append(name)
+        missing = still
+        if missing:
+            time.sleep(0.05)
+    return missing
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     launch_args = list(args.launch_args)
     if args.sim or args.scenario or args.fast:
         args.launch = "tms_sim.launch"
+    sim = args.launch == "tms_sim.launch"
     if args.scenario:
         launch_args.append(f"scenario:={args.scenario}")
     if args.fast:
@@ -105,21 +144,87 @@ def main(argv: list[str] | None = None) -> int:
     except roslaunch.RLException as exc:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
+    world = None
+    if sim:
+        from tms_sim.describe import describe_scenario
+        from tms_sim.spec import SpecError
+
+        try:
+            world = describe_scenario(args.scenario or "default")
+        except SpecError as exc:
+            print(f"bringup: {exc}", file=sys.stderr)
+            return 2
+    from tms_bringup import recording
+
+    bag_dir = Path(args.bag_dir) if args.bag_dir else default_bag_dir()
+    if not args.no_record:
+        bag_dir.mkdir(parents=True, exist_ok=True)
+        for rep in recording.repair_active(bag_dir):
+            print(f"bringup: {rep.message}", flush=True)
     uuid = roslaunch.rlutil.get_or_generate_uuid(None, False)
     roslaunch.configure_logging(uuid)
-    parent = roslaunch.parent.ROSLaunchParent(uuid, [(launch_file, launch_args)])
+    core = None
+    recorder = None
+    parent = None
     try:
+        if not rosgraph.is_master_online():
+            core = roslaunch.parent.ROSLaunchParent(uuid, [], is_core=True)
+            core.start()
+        master = rosgraph.Master("/tms_bringup")
+        if sim:
+            # before the recorder starts: its bag then runs on sim time, like the nodes
+            master.setParam("/use_sim_time", True)
+        if not args.no_record:
+            label = world["scenario"] if world else Path(args.launch).stem
+            recorder = recording.Recorder(bag_dir / recording.bag_name(time.time(), label),
+                                          recording.record_topics(world))
+            recorder.start()
+            missing = recorder.wait_subscribed(args.timeout)
+            if missing:
+                print(f"bringup: the recorder did not subscribe within {args.timeout:g} s to: "
+                      f"{', '.join(missing)}", file=sys.stderr)
+                return 1
+            if sim:
+                master.setParam(HOLD_PARAM, True)
+                launch_args.append(f"hold_param:={HOLD_PARAM}")
+        parent = roslaunch.parent.ROSLaunchParent(uuid, [(launch_file, launch_args)])
         parent.start()
         missing = wait_for_services(READY_SERVICES.get(args.launch, ()), args.timeout)
         if missing:
             print(f"bringup: services not up within {args.timeout:g} s: {', '.join(missing)}",
                   file=sys.stderr)
             return 1
+        if recorder is not None:
+            nodes = [f"/{n.name}" if not n.namespace.strip("/") else
+                     f"{n.namespace.rstrip('/')}/{n.name}" for n in parent.config.nodes]
+            missing = wait_for_nodes(nodes, args.timeout)
+            if missing:
+                print(f"bringup: nodes not registered within {args.timeout:g} s: "
+                      f"{', '.join(missing)}", file=sys.stderr)
+                return 1
+            missing = recorder.unconnected(args.timeout)
+            if missing:
+                print("bringup: warning: the recorder is not connected to: "
+                      f"{', '.join(missing)}; their first messages may be missing",
+                      file=sys.stderr)
+            if sim:
+                # the recorder opens its bag once the (held) simulator's clock is valid; its
+                # subscriptions are spun from then on
+                deadline = time.monotonic() + args.timeout
+                while not recorder.active_path.exists() and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                if not recorder.active_path.exists():
+                    print(f"bringup: warning: the recorder did not open {recorder.bag_path} "
+                          f"within {args.timeout:g} s", file=sys.stderr)
+                time.sleep(0.2)
+                master.setParam(HOLD_PARAM, False)
         missing = wait_for_sensed(READY_SENSED.get(args.launch, ()), args.timeout)
         if missing:
             print(f"bringup: the DB has no sensed data within {args.timeout:g} s for: "
                   f"{', '.join(missing)}", file=sys.stderr)
             return 1
+        if recorder is not None:
+            print(f"tms_bringup: recording {recorder.bag_path}", flush=True)
         print("tms_bringup: ready", flush=True)
         parent.spin()
     except KeyboardInterrupt:
@@ -128,5 +233,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bringup: {exc}", file=sys.stderr)
         return 1
     finally:
-        parent.shutdown()
+        if parent is not None:
+            parent.shutdown()
+        if recorder is not None:
+            print(f"bringup: {recorder.stop().message}", flush=True)
+        if core is not None:
+            core.shutdown()
     return 0

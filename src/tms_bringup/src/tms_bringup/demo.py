@@ -3,8 +3,10 @@
 For each experiment: bring the whole simulated system up with the experiment's scenario (the
 Python bringup, on a master of the demo's own), ask ``tms_ts_master`` for get_object (8001) with
 the robot, the chipstar and the user, print each subtask's progress, and summarise outcome, sim
-and wall time, distance driven and where the chipstar ended up. Exits 0 only when every experiment
-succeeded.
+and wall time, distance driven and where the chipstar ended up. Each experiment's bringup
+records a bag into the demo's folder; at the end the report of both bags is written (HTML and PNG
+figures, tms_bringup.report) and its path printed. Exits 0 only when every experiment succeeded
+and its bag and the report were written.
 """
 from __future__ import annotations
 
@@ -47,7 +49,9 @@ class Result:
     sim_time: float = 0.0
     wall_time: float = 0.0
     distance: float = 0.0
+    path_length: float = 0.0
     handed_over: str = ""
+    bag: str = ""
     lines: list[str] = field(default_factory=list)
 
 
@@ -72,8 +76,12 @@ class Follow:
 
         self.tracker_cls = RunTracker
         self.tracker = None
+        from geometry_msgs.msg import TransformStamped
+
         self.sim_now = 0.0
         self.distance = 0.0
+        self.vicon_track: list[tuple[float, float, float, float]] = []
+        self.run_span: list[float] = []
         self._last_xy = None
         self.objects = None
         self.done = threading.Event()
@@ -82,6 +90,8 @@ class Follow:
         self.subs = [
             rospy.Subscriber("/clock", Clock, self._clock, queue_size=10),
             rospy.Subscriber(f"/{robot}/odom", Odometry, self._odom, queue_size=100),
+            rospy.Subscriber(f"/vicon/{robot}/{robot}", TransformStamped, self._vicon,
+                             queue_size=1000),
             rospy.Subscriber("/tms_sim/objects", ObjectStates, self._objects, queue_size=2),
             rospy.Subscriber("/tms_ts/task_status", TaskStatus, self._status, queue_size=100),
             rospy.Subscriber("/tms_ts/subtask_event", SubtaskEvent, self._event, queue_size=100),
@@ -102,7 +112,17 @@ class Follow:
             self.done.set()
 
     def _status(self, msg) -> None:
+        with self.lock:
+            if self.tracker is not None and msg.run_id == self.tracker.run_id:
+                if msg.state == "running" and not self.run_span:
+                    self.run_span.append(msg.header.stamp.to_sec())
+                elif msg.state in ("succeeded", "aborted", "preempted"):
+                    self.run_span[1:] = [msg.header.stamp.to_sec()]
         self._queue_or_feed("s", msg)
+
+    def _vicon(self, msg) -> None:
+        t = msg.transform.translation
+        self.vicon_track.append((msg.header.stamp.to_sec(), t.x, t.y, 0.0))
 
     def _event(self, msg) -> None:
         self._queue_or_feed("e", msg)
@@ -139,7 +159,7 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
     log = run_dir / f"{exp.scenario}_bringup.log"
     cmd = ["rosrun", "tms_bringup", "bringup", "--scenario", exp.scenario,
            "--db", str(run_dir / f"{exp.scenario}_db.sqlite"), "--artifact-dir", str(run_dir),
-           "--timeout", "60"]
+           "--bag-dir", str(run_dir), "--timeout", "60"]
     if fast:
         cmd.append("--fast")
     with open(log, "wb") as out:
@@ -172,6 +192,10 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
         result.wall_time = time.monotonic() - wall0
         result.sim_time = follow.sim_now - sim0
         result.distance = follow.distance
+        if len(follow.run_span) == 2:
+            from tms_bringup.metrics import path_length
+
+            result.path_length = path_length(follow.vicon_track, *follow.run_span)
         result.handed_over = handed_over(follow.objects, exp)
         return result
     finally:
@@ -180,10 +204,19 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
             try:
-                proc.wait(30)
+                proc.wait(45)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
+        result.bag = recorded_bag(log)
+
+
+def recorded_bag(log: Path) -> str:
+    """The bag a bringup recorded, from its log ("" if it recorded none)."""
+    for line in log.read_text(errors="replace").splitlines():
+        if line.startswith("tms_bringup: recording "):
+            return line.split("tms_bringup: recording ", 1)[1].strip()
+    return ""
 
 
 def handed_over(objects, exp: Experiment) -> str:
@@ -248,7 +281,23 @@ def main(argv: list[str] | None = None) -> int:
               + (f" - {r.message}" if r.message and r.outcome != 'succeeded' else ""))
         if r.outcome == "succeeded":
             print(f"    sim {r.sim_time:.1f} s, wall {r.wall_time:.1f} s, "
-                  f"driven {r.distance:.2f} m; {r.handed_over}")
+                  f"driven {r.path_length:.2f} m (VICON; odometry {r.distance:.2f} m); "
+                  f"{r.handed_over}")
+        print(f"    bag: {r.bag or 'none recorded'}")
     ok = bool(results) and all(r.outcome == "succeeded" for r in results)
+    bags = [Path(r.bag) for r in results if r.bag and Path(r.bag).is_file()]
+    report_ok = False
+    if bags:
+        from tms_bringup.bagdata import BagError
+        from tms_bringup.report import build_report
+
+        t0 = time.monotonic()
+        try:
+            index = build_report(bags, run_dir / "report")
+            report_ok = True
+            print(f"demo: report {index} ({time.monotonic() - t0:.1f} s)")
+        except (BagError, OSError) as exc:
+            print(f"demo: no report: {exc}", file=sys.stderr)
+    ok = ok and report_ok and len(bags) == len(results)
     print("demo: " + ("both experiments succeeded" if ok else "FAILED"))
     return 0 if ok else 1
