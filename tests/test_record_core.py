@@ -103,3 +103,12 @@ def test_room_description_of_a_scenario():
     shelf = next(f for f in d["furniture"] if f["name"] == "shelf")
     assert shelf["id"] == 6010 and shelf["static"] and len(shelf["size"]) == 3
     assert {r["name"]: r["id"] for r in d["robots"]} == {"smartpal5_1": 2002, "kxp": 2006}
+
+
+def test_vicon_until_counts_frames_stamped_before_a_status():
+    from tms_bringup.metrics import vicon_until
+
+    tracks = {"a": [(0.01 * k, 0.0, 0.0, 0.0) for k in range(1, 11)], "b": []}
+    # a frame stamped at the status's own instant (0.05) is published after that status
+    assert vicon_until(tracks, 0.05) == {"a": 4, "b": 0}
+    assert vicon_until(tracks, 1.0) == {"a": 10, "b": 0}

@@ -116,10 +116,11 @@ def test_bag_holds_every_expected_topic(bagrun):
 def test_every_published_vicon_message_is_in_the_bag(bagrun):
     status = bagrun.sim_status
     assert status is not None and status.vicon_published
-    t = status.sim_time
+    from tms_bringup.metrics import vicon_until
+
+    in_bag_by_subject = vicon_until(bagrun.vicon, status.sim_time)
     for subject, published in status.vicon_published.items():
-        # a VICON frame stamped exactly at the status's instant goes out after the status
-        in_bag = sum(1 for s in bagrun.vicon[subject] if s[0] < t - 1e-6)
+        in_bag = in_bag_by_subject[subject]
         assert in_bag == published, f"{subject}: {in_bag} in the bag, {published} published"
         assert published > 1000
 

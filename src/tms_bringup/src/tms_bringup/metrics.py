@@ -33,6 +33,12 @@ def path_length(track: Sequence[tuple[float, ...]], t0: float, t1: float) -> flo
     return total
 
 
+def vicon_until(tracks: Mapping[str, Sequence[tuple[float, ...]]], t: float) -> dict[str, int]:
+    """VICON samples per subject stamped before ``t`` (the bridge publishes a frame stamped at
+    a status's own instant after that status, so such a frame is not in the status's count)."""
+    return {s: sum(1 for p in track if p[0] < t - 1e-6) for s, track in tracks.items()}
+
+
 @dataclass
 class SubtaskSpan:
     """One subtask of a run from its start to its end; ``row`` separates parallel subtasks."""

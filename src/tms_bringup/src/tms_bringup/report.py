@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tms_bringup.bagdata import BagError, BagRun, Snapshot, read_bag
-from tms_bringup.metrics import UNFINISHED, RunSummary, run_summaries
+from tms_bringup.metrics import UNFINISHED, RunSummary, run_summaries, vicon_until
 
 __all__ = ["OUTCOME_COLOURS", "build_report", "fmt_metres", "fmt_seconds", "main"]
 
@@ -408,17 +408,19 @@ def _bag_summary(bag: BagRun, runs: Sequence[RunSummary]) -> list[str]:
         out.append(f"<tr><th>world</th><td>{_e(desc)}</td></tr>")
     out.append("</table>")
     if bag.sim_status is not None:
-        in_bag = bag.vicon_counts
+        in_bag = vicon_until(bag.vicon, bag.sim_status.sim_time)
+        total = bag.vicon_counts
         out.append("<h3>VICON messages: published by the simulator bridge and in the bag</h3>")
         out.append("<table><tr><th>subject</th><th>published</th><th>in bag</th>"
-                   "<th>missing</th></tr>")
+                   "<th>missing</th><th>in bag after that status</th></tr>")
         for subject, published in bag.sim_status.vicon_published.items():
             have = in_bag.get(subject, 0)
             out.append(f"<tr><td>{_e(subject)}</td><td class=num>{published}</td>"
-                       f"<td class=num>{have}</td><td class=num>{published - have}</td></tr>")
-        out.append(f"</table><p>as of the last simulator status at "
-                   f"{bag.sim_status.stamp - origin:.2f} s (messages after it are not counted "
-                   "there).</p>")
+                       f"<td class=num>{have}</td><td class=num>{published - have}</td>"
+                       f"<td class=num>{total.get(subject, 0) - have}</td></tr>")
+        out.append(f"</table><p>published: the bridge's count in its last status, at "
+                   f"{bag.sim_status.stamp - origin:.2f} s; in bag: the messages stamped before "
+                   "that instant.</p>")
     rows = "".join(f"<tr><td>{_e(t)}</td><td>{_e(bag.types.get(t, ''))}</td>"
                    f"<td class=num>{n}</td></tr>" for t, n in sorted(bag.counts.items()))
     out.append(f"<details><summary>messages per topic</summary><table><tr><th>topic</th>"
