@@ -33,7 +33,7 @@ HOLD = "/bench_bag/hold"
 
 
 def vicon_completeness(tmp: Path, rate: float, realtime: bool, seconds: float,
-                       held: bool = True) -> dict:
+                       held: bool = True, nice: int = 0, max_rtf: float = 0.0) -> dict:
     """Record a bridge run; per subject (published, in bag)."""
     import rosgraph
     from rosbags.highlevel import AnyReader
@@ -43,10 +43,11 @@ def vicon_completeness(tmp: Path, rate: float, realtime: bool, seconds: float,
 
     world = describe_scenario("default")
     master = rosgraph.Master("/bench_bag")
-    bag = tmp / f"vicon_{int(rate)}_{'rt' if realtime else 'fast'}_{int(held)}.bag"
+    bag = tmp / (f"vicon_{int(rate)}_{'rt' if realtime else 'fast'}_{int(held)}_{nice}_"
+                 f"{int(max_rtf)}.bag")
     rec = Recorder(bag, record_topics(world))
     params = {"scenario": "default", "realtime": realtime, "vicon_rate": rate,
-              "status_rate": 5.0}
+              "status_rate": 5.0, "nice": nice, "max_rtf": max_rtf}
 
     def start_bridge():
         return rosrun("tms_sim", "tms_sim_bridge", name="tms_sim_bridge", params=params,
@@ -60,6 +61,8 @@ def vicon_completeness(tmp: Path, rate: float, realtime: bool, seconds: float,
         bridge = start_bridge()
         wait_for(lambda: _registered(master, "/tms_sim_bridge"), 30, what="bridge up")
         missing = rec.unconnected(20)
+        wait_for(rec.active_path.exists, 20, what="recording")
+        time.sleep(0.2)
         master.setParam(HOLD, False)
     else:
         bridge = start_bridge()
@@ -72,7 +75,6 @@ def vicon_completeness(tmp: Path, rate: float, realtime: bool, seconds: float,
     rep = rec.stop()
     published: dict[str, int] = {}
     status_t = 0.0
-    counts: dict[str, int] = {s: 0 for s in world["vicon_subjects"]}
     stamps: dict[str, list[float]] = {s: [] for s in world["vicon_subjects"]}
     with AnyReader([bag]) as reader:
         for conn, _t, raw in reader.messages(
@@ -86,15 +88,17 @@ def vicon_completeness(tmp: Path, rate: float, realtime: bool, seconds: float,
             m = reader.deserialize(raw, conn.msgtype)
             s = conn.topic.split("/")[2]
             stamps[s].append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
-    for s, ts in stamps.items():
-        counts[s] = sum(1 for t in ts if t <= status_t + 1e-9)
+    from tms_bringup.metrics import vicon_until
+
+    counts = vicon_until({s: [(t,) for t in ts] for s, ts in stamps.items()}, status_t)
     return {"published": published, "in_bag": counts, "sim_s": status_t, "missing": missing,
             "bag_bytes": bag.stat().st_size, "clean": rep.clean}
 
 
 def _registered(master, node: str) -> bool:
+    """The bridge is up once its last service is registered (its publishers come before)."""
     try:
-        master.lookupNode(node)
+        master.lookupService("/tms_sim/render")
         return True
     except Exception:  # not yet
         return False
@@ -115,6 +119,7 @@ def crash_loss(tmp: Path, seconds: float = 4.0) -> dict:
     folder = tmp / "crash"
     folder.mkdir()
     rec = Recorder(folder / "crash.bag", record_topics(describe_scenario("default")))
+    master.setParam("/use_sim_time", True)  # bag time = sim time, as in the bringup
     master.setParam(HOLD, True)
     rec.start()
     rec.wait_subscribed(20)
@@ -124,6 +129,7 @@ def crash_loss(tmp: Path, seconds: float = 4.0) -> dict:
     wait_for(lambda: _registered(master, "/tms_sim_bridge"), 30, what="bridge up")
     rec.unconnected(20)
     wait_for(rec.active_path.exists, 20, what="recording")
+    time.sleep(0.2)
     master.setParam(HOLD, False)
     time.sleep(seconds)
     out = subprocess.run(["rostopic", "echo", "-n", "1", "/clock/clock"], capture_output=True,
@@ -139,6 +145,7 @@ def crash_loss(tmp: Path, seconds: float = 4.0) -> dict:
     subprocess.run(["rosbag", "reindex", "--output-dir", str(plain),
                     str(plain_in / "crash.bag.active")], capture_output=True, timeout=120)
     (rep,) = repair_active(folder)
+    master.deleteParam("/use_sim_time")
 
     def last(path: Path) -> float:
         try:
@@ -160,12 +167,16 @@ def demo_figures(tmp: Path) -> dict:
     wall = time.monotonic() - t0
     bags = sorted(out.glob("*/*.bag"))
     from tms_bringup.bagdata import read_bag
+    from tms_bringup.metrics import vicon_until
     from tms_bringup.report import build_report
 
     sizes = []
     for b in bags:
         run = read_bag(b)
-        sizes.append((b.name, b.stat().st_size, run.duration))
+        got = vicon_until(run.vicon, run.sim_status.sim_time)
+        pub = run.sim_status.vicon_published
+        sizes.append((b.name, b.stat().st_size, run.duration, sum(got.values()),
+                      sum(pub.values())))
     times = []
     for k in range(3):
         t = time.monotonic()
@@ -183,17 +194,21 @@ def main() -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="bench_bag_") as td:
             tmp = Path(td)
-            for rate, realtime, secs, held in ((100, True, 10, True), (100, False, 6, True),
-                                               (1000, True, 10, True), (1000, False, 6, True),
-                                               (100, False, 6, False)):
-                r = vicon_completeness(tmp, rate, realtime, secs, held)
+            for k, (rate, realtime, secs, held, cap) in enumerate((
+                    (100, True, 10, True, 0), (100, False, 6, True, 20),
+                    (100, False, 6, True, 0), (1000, True, 10, True, 0),
+                    (1000, False, 6, True, 20), (100, False, 6, False, 20))):
+                (tmp / str(k)).mkdir()
+                r = vicon_completeness(tmp / str(k), rate, realtime, secs, held, max_rtf=cap)
                 pub = sum(r["published"].values())
                 got = sum(r["in_bag"].values())
-                mode = "real time" if realtime else "fast"
+                mode = "real time" if realtime else (
+                    f"fast (cap {cap}x, as tms_sim.launch)" if cap else "fast, no cap")
                 how = "bringup order (held)" if held else "baseline: recorder after bridge"
                 rows.append((f"VICON {rate} Hz x {len(r['published'])} subjects, {mode}, {how}",
                              f"{got}/{pub} in bag ({100.0 * got / pub if pub else 0:.2f} %), "
-                             f"{r['sim_s']:.1f} s sim, {r['bag_bytes'] / 1e6:.1f} MB"
+                             f"{r['sim_s']:.1f} s sim ({r['sim_s'] / secs:.0f}x), "
+                             f"{r['bag_bytes'] / 1e6:.1f} MB"
                              + ("" if r["clean"] else ", NOT closed cleanly")))
             c = crash_loss(tmp)
             rows.append((f"recorder SIGKILLed at {c['at_kill']:.1f} s sim (real time), data lost",
@@ -201,9 +216,10 @@ def main() -> int:
                          f"{c['reindex']:.3f} s"))
             d = demo_figures(tmp)
             rows.append(("demo (both experiments), wall", f"{d['wall']:.1f} s, rc {d['rc']}"))
-            for name, size, dur in d["sizes"]:
+            for name, size, dur, got, pub in d["sizes"]:
                 rows.append((f"bag {name}", f"{size / 1e6:.1f} MB for {dur:.1f} s sim: "
-                             f"{size / 1e6 / (dur / 60):.1f} MB per sim minute"))
+                             f"{size / 1e6 / (dur / 60):.1f} MB per sim minute; VICON "
+                             f"{got}/{pub} in bag"))
             rows.append(("report of the demo's bags (median of 3)",
                          f"{statistics.median(d['report_s']):.2f} s "
                          f"(runs {', '.join(f'{t:.2f}' for t in d['report_s'])})"))

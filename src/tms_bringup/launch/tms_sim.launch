@@ -7,6 +7,9 @@
   <arg name="db_path" default=""/>
   <arg name="artifact_dir" default=""/>
   <arg name="vicon_rate" default="100"/>
+  <!-- fast mode (realtime false): at most this many sim seconds per wall second, 0 = no cap.
+       Beyond about 20x rosbag record (a 100-message queue per topic) starts to drop bursts -->
+  <arg name="max_rtf" default="20"/>
   <arg name="subtask_timeout" default="300.0"/>
   <!-- a ROS parameter that holds the simulation before its first step while true (the Python
        bringup sets it until its rosbag recorder is connected to every publisher) -->
@@ -30,6 +33,7 @@
          mode must not overshoot -->
     <param name="cmd_timeout" value="0.1"/>
     <param name="hold_param" value="$(arg hold_param)"/>
+    <param name="max_rtf" value="$(arg max_rtf)"/>
   </node>
   <node if="$(arg snapshots)" pkg="tms_sim" type="tms_sim_camera" name="tms_sim_camera"
         output="screen"/>

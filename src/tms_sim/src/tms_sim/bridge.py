@@ -45,11 +45,12 @@ class BridgeConfig:
     sync_publish: bool = True  # write to subscriber sockets in the simulation thread (no
     # per-connection queue thread)
     link_tf_idle_rate: float = 1.0  # sim Hz of a robot's link tfs while none of its joints move
+    max_rtf: float = 0.0  # fast mode: at most this many sim seconds per wall second (0 = no cap)
 
     def check(self) -> None:
         """Raise ValueError naming a bad parameter."""
         for name in ("vicon_rate", "odom_rate", "joint_state_rate", "objects_rate",
-                     "status_rate", "link_tf_idle_rate", "clock_wall_rate"):
+                     "status_rate", "link_tf_idle_rate", "clock_wall_rate", "max_rtf"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
                     or v < 0 or v > 10000:
@@ -413,7 +414,9 @@ class SimBridge:
         clock_every = cfg.clock_every or (1 if cfg.realtime else 0)
         clock_gap = 1.0 / cfg.clock_wall_rate if cfg.clock_wall_rate > 0 else 0.0
         wall_start = time.monotonic()
-        anchor = wall_start - w.time  # wall time of sim time 0
+        # sim seconds per wall second to keep to: 1 in real time; in fast mode max_rtf (0 = none)
+        speed = 1.0 if cfg.realtime else cfg.max_rtf
+        anchor = wall_start - w.time / speed if speed else wall_start  # wall time of sim 0
         last_status = (wall_start, w.time)
         last_clock_wall = 0.0
         steps_since_clock = 0
@@ -427,12 +430,12 @@ class SimBridge:
             t_vicon = vicon.k * vicon.period
             is_vicon = t_vicon < t_next - 1e-9
             t_event = t_vicon if is_vicon else t_next
-            if cfg.realtime:
-                wait = anchor + t_event - now()
+            if speed:
+                wait = anchor + t_event / speed - now()
                 if wait > 0:
                     sleep(wait)
                 elif wait < -LAG_RESET:  # e.g. after a render: do not burst to catch up
-                    anchor = now() - t_event
+                    anchor = now() - t_event / speed
                     self.lag_resets += 1
             if is_vicon:
                 vicon.due(t_vicon)
