@@ -231,9 +231,10 @@ def test_a_killed_recorder_s_bag_is_repaired_by_the_next_bringup(ros_master, tmp
                           "--bag-dir", str(tmp_path / "bags"))
         first.start(timeout=90)
         time.sleep(3.0)
-        sim_at_kill = _sim_now(master.uri)
         for pid in _pids_of(master.uri, b"__name:=tms_recorder") + [first.proc.pid]:
             os.kill(pid, signal.SIGKILL)
+        # the nodes run on (orphans): the clock read just after the kill bounds its sim time
+        sim_at_kill = _sim_now(master.uri)
         first.proc.wait(10)
         actives = list((tmp_path / "bags").glob("*.bag.active"))
         assert len(actives) == 1, "the killed recorder should leave its .bag.active"

@@ -132,11 +132,12 @@ def crash_loss(tmp: Path, seconds: float = 4.0) -> dict:
     time.sleep(0.2)
     master.setParam(HOLD, False)
     time.sleep(seconds)
+    os.killpg(rec.pid, signal.SIGKILL)
+    # the simulation runs on: its clock read just after the kill bounds the kill's sim time
     out = subprocess.run(["rostopic", "echo", "-n", "1", "/clock/clock"], capture_output=True,
                          text=True, timeout=30)
     f = dict(line.split(":") for line in out.stdout.splitlines() if ":" in line)
     at_kill = int(f["secs"]) + int(f["nsecs"]) * 1e-9
-    os.killpg(rec.pid, signal.SIGKILL)
     stop_process(bridge, timeout=20)
     plain, plain_in = tmp / "crash_plain", tmp / "crash_plain_in"
     plain.mkdir()
@@ -195,9 +196,9 @@ def main() -> int:
         with tempfile.TemporaryDirectory(prefix="bench_bag_") as td:
             tmp = Path(td)
             for k, (rate, realtime, secs, held, cap) in enumerate((
-                    (100, True, 10, True, 0), (100, False, 6, True, 20),
+                    (100, True, 10, True, 0), (100, False, 6, True, 10),
                     (100, False, 6, True, 0), (1000, True, 10, True, 0),
-                    (1000, False, 6, True, 20), (100, False, 6, False, 20))):
+                    (1000, False, 6, True, 10), (100, False, 6, False, 10))):
                 (tmp / str(k)).mkdir()
                 r = vicon_completeness(tmp / str(k), rate, realtime, secs, held, max_rtf=cap)
                 pub = sum(r["published"].values())
@@ -211,7 +212,8 @@ def main() -> int:
                              f"{r['bag_bytes'] / 1e6:.1f} MB"
                              + ("" if r["clean"] else ", NOT closed cleanly")))
             c = crash_loss(tmp)
-            rows.append((f"recorder SIGKILLed at {c['at_kill']:.1f} s sim (real time), data lost",
+            rows.append((f"recorder SIGKILLed at ~{c['at_kill']:.1f} s sim (real time), "
+                         "data lost (upper bound)",
                          f"{c['repaired']:.3f} s after repair; baseline plain rosbag reindex: "
                          f"{c['reindex']:.3f} s"))
             d = demo_figures(tmp)

@@ -8,8 +8,9 @@
   <arg name="artifact_dir" default=""/>
   <arg name="vicon_rate" default="100"/>
   <!-- fast mode (realtime false): at most this many sim seconds per wall second, 0 = no cap.
-       Beyond about 20x rosbag record (a 100-message queue per topic) starts to drop bursts -->
-  <arg name="max_rtf" default="20"/>
+       At 20x and more rosbag record (a 100-message queue per topic) drops bursts when the
+       machine is busy -->
+  <arg name="max_rtf" default="10"/>
   <arg name="subtask_timeout" default="300.0"/>
   <!-- a ROS parameter that holds the simulation before its first step while true (the Python
        bringup sets it until its rosbag recorder is connected to every publisher) -->

@@ -49,9 +49,10 @@ class Result:
     sim_time: float = 0.0
     wall_time: float = 0.0
     distance: float = 0.0
-    path_length: float = 0.0
+    path_length: float | None = None  # from the bag: the robot's VICON track during the run
     handed_over: str = ""
     bag: str = ""
+    run_id: int = 0
     lines: list[str] = field(default_factory=list)
 
 
@@ -76,12 +77,8 @@ class Follow:
 
         self.tracker_cls = RunTracker
         self.tracker = None
-        from geometry_msgs.msg import TransformStamped
-
         self.sim_now = 0.0
         self.distance = 0.0
-        self.vicon_track: list[tuple[float, float, float, float]] = []
-        self.run_span: list[float] = []
         self._last_xy = None
         self.objects = None
         self.done = threading.Event()
@@ -90,8 +87,6 @@ class Follow:
         self.subs = [
             rospy.Subscriber("/clock", Clock, self._clock, queue_size=10),
             rospy.Subscriber(f"/{robot}/odom", Odometry, self._odom, queue_size=100),
-            rospy.Subscriber(f"/vicon/{robot}/{robot}", TransformStamped, self._vicon,
-                             queue_size=1000),
             rospy.Subscriber("/tms_sim/objects", ObjectStates, self._objects, queue_size=2),
             rospy.Subscriber("/tms_ts/task_status", TaskStatus, self._status, queue_size=100),
             rospy.Subscriber("/tms_ts/subtask_event", SubtaskEvent, self._event, queue_size=100),
@@ -112,17 +107,7 @@ class Follow:
             self.done.set()
 
     def _status(self, msg) -> None:
-        with self.lock:
-            if self.tracker is not None and msg.run_id == self.tracker.run_id:
-                if msg.state == "running" and not self.run_span:
-                    self.run_span.append(msg.header.stamp.to_sec())
-                elif msg.state in ("succeeded", "aborted", "preempted"):
-                    self.run_span[1:] = [msg.header.stamp.to_sec()]
         self._queue_or_feed("s", msg)
-
-    def _vicon(self, msg) -> None:
-        t = msg.transform.translation
-        self.vicon_track.append((msg.header.stamp.to_sec(), t.x, t.y, 0.0))
 
     def _event(self, msg) -> None:
         self._queue_or_feed("e", msg)
@@ -192,10 +177,7 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
         result.wall_time = time.monotonic() - wall0
         result.sim_time = follow.sim_now - sim0
         result.distance = follow.distance
-        if len(follow.run_span) == 2:
-            from tms_bringup.metrics import path_length
-
-            result.path_length = path_length(follow.vicon_track, *follow.run_span)
+        result.run_id = resp.run_id
         result.handed_over = handed_over(follow.objects, exp)
         return result
     finally:
@@ -209,6 +191,25 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
         result.bag = recorded_bag(log)
+
+
+def bag_path_length(bag: Path, run_id: int) -> float | None:
+    """The run's path length as the report computes it (None if the bag cannot tell)."""
+    from tms_bringup.bagdata import BagError, read_bag
+    from tms_bringup.metrics import run_summaries
+
+    try:
+        run = read_bag(bag)
+    except BagError:
+        return None
+    for s in run_summaries(run.statuses, run.events, run.vicon, run.world):
+        if s.run_id == run_id:
+            return s.path_length
+    return None
+
+
+def _metres(value: float | None) -> str:
+    return "unknown" if value is None else f"{value:.2f} m"
 
 
 def recorded_bag(log: Path) -> str:
@@ -275,13 +276,17 @@ def main(argv: list[str] | None = None) -> int:
             master.wait(15)
         except subprocess.TimeoutExpired:
             os.killpg(master.pid, signal.SIGKILL)
+    for r in results:
+        if r.bag and r.run_id:
+            r.path_length = bag_path_length(Path(r.bag), r.run_id)
     print("\n== summary ==")
     for r in results:
         print(f"{r.experiment.title}: {r.outcome}"
               + (f" - {r.message}" if r.message and r.outcome != 'succeeded' else ""))
         if r.outcome == "succeeded":
             print(f"    sim {r.sim_time:.1f} s, wall {r.wall_time:.1f} s, "
-                  f"driven {r.path_length:.2f} m (VICON; odometry {r.distance:.2f} m); "
+                  f"driven {_metres(r.path_length)} (VICON, from the bag; odometry "
+                  f"{r.distance:.2f} m); "
                   f"{r.handed_over}")
         print(f"    bag: {r.bag or 'none recorded'}")
     ok = bool(results) and all(r.outcome == "succeeded" for r in results)

@@ -434,6 +434,8 @@ class SimBridge:
                 wait = anchor + t_event / speed - now()
                 if wait > 0:
                     sleep(wait)
+                elif not cfg.realtime:  # capped fast mode: behind is fine, bursting is not
+                    anchor -= wait
                 elif wait < -LAG_RESET:  # e.g. after a render: do not burst to catch up
                     anchor = now() - t_event / speed
                     self.lag_resets += 1
