@@ -112,3 +112,32 @@ def test_vicon_until_counts_frames_stamped_before_a_status():
     # a frame stamped at the status's own instant (0.05) is published after that status
     assert vicon_until(tracks, 0.05) == {"a": 4, "b": 0}
     assert vicon_until(tracks, 1.0) == {"a": 10, "b": 0}
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "foreign", "active", "truncated", "dir"])
+def test_replay_says_what_is_wrong_with_a_bag(tmp_path, case, capsys):
+    from bagfixture import write_chatter_bag, write_run_bag
+
+    from tms_bringup.replay import main
+
+    bag = tmp_path / "x.bag"
+    if case == "empty":
+        bag.write_bytes(b"")
+    elif case == "foreign":
+        write_chatter_bag(bag)
+    elif case == "active":
+        bag = tmp_path / "x.bag.active"
+        bag.write_bytes(b"#ROSBAG V2.0\n")
+    elif case == "truncated":
+        write_run_bag(bag)
+        data = bag.read_bytes()
+        bag.write_bytes(data[: len(data) // 2])
+    elif case == "dir":
+        bag = tmp_path
+    assert main([str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("replay: ") and str(bag) in err and "Traceback" not in err
+    expected = {"missing": "no such file", "empty": "empty file", "foreign": "no ROS-TMS topics",
+                "active": "not closed", "truncated": "not a readable ROS 1 bag",
+                "dir": "a directory"}[case]
+    assert expected in err, err
