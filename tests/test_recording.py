@@ -171,16 +171,16 @@ def test_records_every_message_and_closes_the_bag(tmp_path, rospy_node):
     try:
         assert rec.wait_subscribed(10.0) == []
         assert rec.running and rec.pid
-        # publishers the recorder is not connected to are reported, by topic and node: one
-        # whose node does not answer, and this node registered for a topic it does not serve
+        # a publisher the recorder is not connected to is reported, by topic and node (this
+        # node registered for a topic it does not serve); one whose node does not answer (dead,
+        # left registered at the master) is not waited for: it cannot publish
         master = xmlrpc.client.ServerProxy(os.environ["ROS_MASTER_URI"])
         fake = f"http://127.0.0.1:{free_port()}/"
         me, my_uri = rospy.get_name(), rospy.core.get_node_uri()
         master.registerPublisher("/test_fake_pub", idle, "std_msgs/String", fake)
         master.registerPublisher(me, idle, "std_msgs/String", my_uri)
         try:
-            assert rec.unconnected(0.3) == sorted(
-                [f"{idle} <- /test_fake_pub (not answering)", f"{idle} <- {me}"])
+            assert rec.unconnected(0.3) == [f"{idle} <- {me}"]
         finally:
             master.unregisterPublisher("/test_fake_pub", idle, fake)
             master.unregisterPublisher(me, idle, my_uri)

@@ -624,7 +624,8 @@ class Recorder:
     def unconnected(self, timeout: float) -> list[str]:
         """Wait (at most ``timeout`` s) until every publisher (registered at the master) of every
         recorded topic is connected to the recorder; return ``"topic <- /node"`` for those
-        still missing (``"topic <- /node (not answering)"`` if its slave API does not answer).
+        still missing. A publisher whose slave API does not answer (a dead node left registered
+        at the master, or a hung one) is skipped: it cannot publish.
 
         Publishers come from the master (getSystemState, lookupNode). Both ends are asked with
         the slave API ``getBusInfo``, rows ``[id, peer, 'i' | 'o', transport, topic, connected,
@@ -672,8 +673,10 @@ class Recorder:
                     continue
                 uri, theirs = nodes[node]
                 if theirs is None:
-                    missing.append(f"{topic} <- {node} (not answering)")
-                elif (topic, uri) not in inbound or not any(
+                    # dead but still registered (killed with SIGKILL), or hung: it publishes
+                    # nothing the recorder could miss; waiting for it would only stall startup
+                    continue
+                if (topic, uri) not in inbound or not any(
                         row[2] == "o" and row[4] == topic and row[1] == self.node
                         for row in theirs):
                     missing.append(f"{topic} <- {node}")
