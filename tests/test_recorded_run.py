@@ -182,7 +182,7 @@ def test_replay_rebuilds_the_db_the_run_left(recorded, tmp_path):
     from tms_bringup.dbstate import compare, read_state
 
     out = subprocess.run(["rosrun", "tms_bringup", "replay", str(recorded["bag"]),
-                          "--rate", "10", "--work-dir", str(tmp_path)],
+                          "--work-dir", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "the DB state equals the original run's" in out.stdout

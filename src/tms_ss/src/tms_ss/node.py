@@ -183,6 +183,8 @@ def run_ic() -> None:
                 rospy.logwarn("tms_ss_ic: %s; not written", p)
         writer.offer([(r["id"], r) for r in records], _stamp(msg.header))
 
-    rospy.Subscriber(topic, ObjectStates, on_objects, queue_size=1)
+    # 10 Hz of small messages: keep every one (a replayed bag, played faster, must give the
+    # same writes; with a queue of 1 the object's last pose on furniture depended on timing)
+    rospy.Subscriber(topic, ObjectStates, on_objects, queue_size=100)
     rospy.loginfo("tms_ss_ic: objects on furniture from %s -> sensor 3002", topic)
     rospy.spin()
