@@ -59,22 +59,29 @@ def wait_for_sensed(pairs: tuple[tuple[int, int], ...], timeout: float) -> list[
     return missing
 
 
-def wait_for_services(names: tuple[str, ...], timeout: float) -> list[str]:
-    """Wait (bounded) until every service in ``names`` is registered; return the missing ones."""
+def _wait_registered(names, lookup: str, timeout: float) -> list[str]:
+    """Wait (bounded) until the master knows every name (``lookup``: its lookupService or
+    lookupNode); return the missing ones."""
     master = rosgraph.Master("/tms_bringup")
+    find = getattr(master, lookup)
     deadline = time.monotonic() + timeout
     missing = list(names)
     while missing and time.monotonic() < deadline:
         still = []
         for name in missing:
             try:
-                master.lookupService(name)
+                find(name)
             except (rosgraph.MasterError, OSError):
                 still.append(name)
         missing = still
         if missing:
             time.sleep(0.05)
     return missing
+
+
+def wait_for_services(names: tuple[str, ...], timeout: float) -> list[str]:
+    """Wait (bounded) until every service in ``names`` is registered; return the missing ones."""
+    return _wait_registered(names, "lookupService", timeout)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -105,20 +112,7 @@ def default_bag_dir() -> Path:
 
 def wait_for_nodes(names: list[str], timeout: float) -> list[str]:
     """Wait (bounded) until every node in ``names`` is registered; return the missing ones."""
-    master = rosgraph.Master("/tms_bringup")
-    deadline = time.monotonic() + timeout
-    missing = list(names)
-    while missing and time.monotonic() < deadline:
-        still = []
-        for name in missing:
-            try:
-                master.lookupNode(name)
-            except (rosgraph.MasterError, OSError):
-                still.append(name)
-        missing = still
-        if missing:
-            time.sleep(0.05)
-    return missing
+    return _wait_registered(names, "lookupNode", timeout)
 
 
 def main(argv: list[str] | None = None) -> int:
