@@ -170,9 +170,14 @@ def main(argv: list[str] | None = None) -> int:
             master.setParam("/use_sim_time", True)
         if not args.no_record:
             label = world["scenario"] if world else Path(args.launch).stem
-            recorder = recording.Recorder(bag_dir / recording.bag_name(time.time(), label),
-                                          recording.record_topics(world))
-            recorder.start()
+            try:
+                recorder = recording.Recorder(bag_dir / recording.bag_name(time.time(), label),
+                                              recording.record_topics(world))
+                recorder.start()
+            except (OSError, ValueError, RuntimeError) as exc:  # e.g. that bag exists already
+                print(f"bringup: cannot record: {exc}", file=sys.stderr)
+                recorder = None
+                return 1
             missing = recorder.wait_subscribed(args.timeout)
             if missing:
                 print(f"bringup: the recorder did not subscribe within {args.timeout:g} s to: "

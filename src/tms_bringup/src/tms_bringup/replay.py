@@ -85,14 +85,6 @@ def load_recorded(path: Path) -> RecordedRun:
         raise ReplayError(f"{path}: not a readable ROS 1 bag ({exc})") from None
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class Timeline:
     """Prints the run's task status and subtask events as they are played."""
 
@@ -242,10 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     import roslaunch.parent
     import roslaunch.rlutil
 
+    from tms_bringup.demo import free_port
+
     core = None
     try:
         if not args.current_master:
-            os.environ["ROS_MASTER_URI"] = f"http://127.0.0.1:{_free_port()}"
+            os.environ["ROS_MASTER_URI"] = f"http://127.0.0.1:{free_port()}"
             os.environ.setdefault("ROS_HOSTNAME", "127.0.0.1")
             uuid = roslaunch.rlutil.get_or_generate_uuid(None, False)
             roslaunch.configure_logging(uuid)
