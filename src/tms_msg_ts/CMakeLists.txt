@@ -1,7 +1,7 @@
 cmake_minimum_required(VERSION 3.0.2)
 project(tms_msg_ts)
 find_package(catkin REQUIRED COMPONENTS message_generation std_msgs)
-add_message_files(FILES SubtaskEvent.msg TsRequestEvent.msg TaskScript.msg TaskStatus.msg )
+add_message_files(FILES RobotCandidate.msg SubtaskEvent.msg TsRequestEvent.msg TaskScript.msg TaskStatus.msg )
 add_service_files(FILES ts_cancel.srv ts_req.srv ts_state_control.srv )
 generate_messages(DEPENDENCIES std_msgs)
 catkin_package(CATKIN_DEPENDS message_runtime std_msgs)

@@ -17,3 +17,5 @@ string[] active
 int32 done
 int32 total
 string message
+# robot selection: the robots considered (empty when the request named the robot)
+tms_msg_ts/RobotCandidate[] candidates

@@ -9,10 +9,14 @@ int32 object_id
 int32 user_id
 int32 place_id
 int32 priority
+float64 run_timeout
+int32[] timeout_subtask_ids
+float64[] timeout_seconds
 # the response
 int32 result
 string message
 uint32 run_id
 int32 chosen_robot_id
+tms_msg_ts/RobotCandidate[] candidates
 # wall-clock seconds the call took
 float64 wall_duration
