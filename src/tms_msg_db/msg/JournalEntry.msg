@@ -15,6 +15,9 @@ int32 robot_id
 int32 priority
 # queued, running, succeeded, aborted, preempted ('' = unchanged)
 string state
+# event: what happened: a subtask's 'started', 'succeeded', 'aborted', 'preempted', or for the
+# whole run e.g. 'accepted', 'cancel requested', 'deadline exceeded', 'scheduler restarted'
+string event
 # event: the subtask's state label, '' for an event of the whole run
 string label
 int32 subtask_id
