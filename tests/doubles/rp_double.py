@@ -274,3 +274,78 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+class RpStopDouble:
+    """In-process ``tms_rp/stop`` server: records each stop; ``on_stop(robot_id, reason)`` may
+    act on it (e.g. release the rp_cmd double's blocked calls)."""
+
+    def __init__(self, name: str = "/tms_rp/stop",
+                 on_stop: Callable[[int, str], None] | None = None) -> None:
+        import rospy
+
+        from tms_msg_rp.srv import rp_stop
+
+        self.name, self.on_stop = name, on_stop
+        self.stops: list[tuple[int, str, float]] = []
+        self._cond = threading.Condition()
+        self._service = rospy.Service(name, rp_stop, self._handle)
+
+    def _handle(self, req: Any) -> Any:
+        from tms_msg_rp.srv import rp_stopResponse
+
+        with self._cond:
+            self.stops.append((int(req.robot_id), str(req.reason), time.monotonic()))
+            self._cond.notify_all()
+        if self.on_stop is not None:
+            self.on_stop(int(req.robot_id), str(req.reason))
+        return rp_stopResponse(result=1, message="stopped", interrupted=1)
+
+    def wait_stops(self, n: int, timeout: float = 5.0) -> list[tuple[int, str, float]]:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while len(self.stops) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{n} stops on {self.name} (got {len(self.stops)})")
+                self._cond.wait(left)
+            return list(self.stops)
+
+    def shutdown(self) -> None:
+        self._service.shutdown("RpStopDouble shutdown")
+
+
+class RpEstimateDouble:
+    """In-process ``tms_rp/estimate`` server: ``costs[robot_id] = (metres, seconds)`` for the
+    whole list of subtasks (split evenly into ``durations``); a robot in ``infeasible`` gets
+    result 0 with that message; robots in neither get result 0 "unknown robot"."""
+
+    def __init__(self, name: str = "/tms_rp/estimate",
+                 costs: dict[int, tuple[float, float]] | None = None,
+                 infeasible: dict[int, str] | None = None) -> None:
+        import rospy
+
+        from tms_msg_rp.srv import rp_estimate
+
+        self.name = name
+        self.costs = dict(costs or {})
+        self.infeasible = dict(infeasible or {})
+        self.calls: list[tuple[int, list[tuple[int, tuple[float, ...]]]]] = []
+        self._service = rospy.Service(name, rp_estimate, self._handle)
+
+    def _handle(self, req: Any) -> Any:
+        from tms_msg_rp.srv import rp_estimateResponse
+
+        rid = int(req.robot_id)
+        self.calls.append((rid, [(int(s.command), tuple(s.arg)) for s in req.subtasks]))
+        if rid in self.infeasible:
+            return rp_estimateResponse(result=0, message=self.infeasible[rid])
+        if rid not in self.costs:
+            return rp_estimateResponse(result=0, message=f"unknown robot {rid}")
+        metres, seconds = self.costs[rid]
+        n = max(1, len(req.subtasks))
+        return rp_estimateResponse(result=1, path_length=metres, duration=seconds,
+                                   durations=[seconds / n] * len(req.subtasks))
+
+    def shutdown(self) -> None:
+        self._service.shutdown("RpEstimateDouble shutdown")

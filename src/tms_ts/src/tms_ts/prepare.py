@@ -6,10 +6,10 @@ as a :class:`RequestError` naming the id, token or position.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from tms_ts import rpn
+from tms_ts import deadlines, rpn
 
 # placeholder -> (request field, entity type it must name; None = any entity)
 PLACEHOLDERS: dict[str, tuple[str, str | None]] = {
@@ -36,6 +36,8 @@ class Lookup(Protocol):
     def subtask_names(self) -> dict[int, str]:
         """Every subtask id in the database and its name."""
 
+    # optional: ``subtask_deadlines() -> dict[int, float]``, the DB's deadline per subtask id
+
 
 @dataclass
 class PreparedTask:
@@ -48,6 +50,8 @@ class PreparedTask:
     tree: Any
     names: dict[int, str]
     bindings: dict[str, float]
+    candidates: list[Any] = field(default_factory=list)  # robot selection, when robot_id was 0
+    deadlines: deadlines.Deadlines = field(default_factory=lambda: deadlines.Deadlines())
 
 
 def field_of(record: Any, name: str, default: Any = None) -> Any:
@@ -58,8 +62,14 @@ def field_of(record: Any, name: str, default: Any = None) -> Any:
 
 
 def prepare(request: Any, lookup: Lookup,
-            robot_chooser: Callable[[Any, PreparedTask], int] | None = None) -> PreparedTask:
-    """Check ``request`` (a ts_req request or anything with its fields) and bind its task."""
+            robot_chooser: Callable[..., tuple[int, list[Any]]] | None = None) -> PreparedTask:
+    """Check ``request`` (a ts_req request or anything with its fields) and bind its task.
+
+    With ``robot_id`` 0, ``robot_chooser(request, prepared, tree_for)`` picks the robot:
+    ``tree_for(robot_id)`` is the task bound for that robot; it returns (robot id, candidates)
+    or raises RequestError. Deadlines are resolved from the DB (``lookup.subtask_deadlines``)
+    and the request's overrides.
+    """
     task_id = int(field_of(request, "task_id", 0))
     if task_id == 0:
         raise RequestError("task_id is missing (0)")
@@ -94,24 +104,46 @@ def prepare(request: Any, lookup: Lookup,
 
     robot_id = int(field_of(request, "robot_id", 0))
     prepared = PreparedTask(task_id, task_name, robot_id, text, tree, names, {})
+
+    def bindings_for(rid: int) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for ph in sorted(rpn.placeholders(tree)):
+            fname, _ = PLACEHOLDERS[ph]
+            value = rid if fname == "robot_id" else int(field_of(request, fname, 0))
+            if value == 0:
+                raise RequestError(f"task {task_id} ({task_name}) needs {fname} for placeholder "
+                                   f"'{ph}', but the request leaves it 0")
+            out[ph] = float(value)
+        return out
+
+    def tree_for(rid: int) -> rpn.Node:
+        try:
+            return rpn.bind(tree, bindings_for(rid))
+        except rpn.RpnError as exc:
+            raise RequestError(f"task {task_id} ({task_name}): {exc}") from None
+
     if robot_id == 0:
         if robot_chooser is None:
             raise RequestError("robot_id is 0 and no robot selection is configured: "
                                "name the robot that should do the task")
-        robot_id = robot_chooser(request, prepared)
+        # fail on the request's own gaps (a missing object id) before asking any robot
+        bindings_for(-1)
+        robot_id, prepared.candidates = robot_chooser(request, prepared, tree_for)
         prepared.robot_id = robot_id
 
-    bindings: dict[str, float] = {}
-    for ph in sorted(rpn.placeholders(tree)):
-        fname, _ = PLACEHOLDERS[ph]
-        value = robot_id if fname == "robot_id" else int(field_of(request, fname, 0))
-        if value == 0:
-            raise RequestError(f"task {task_id} ({task_name}) needs {fname} for placeholder "
-                               f"'{ph}', but the request leaves it 0")
-        bindings[ph] = float(value)
+    prepared.bindings = bindings_for(robot_id)
+    prepared.tree = tree_for(robot_id)
     try:
-        prepared.tree = rpn.bind(tree, bindings)
-    except rpn.RpnError as exc:
-        raise RequestError(f"task {task_id} ({task_name}): {exc}") from None
-    prepared.bindings = bindings
+        prepared.deadlines = deadlines.resolve(
+            prepared.tree, _db_deadlines(lookup),
+            float(field_of(request, "run_timeout", 0.0) or 0.0),
+            list(field_of(request, "timeout_subtask_ids", []) or []),
+            list(field_of(request, "timeout_seconds", []) or []))
+    except deadlines.DeadlineError as exc:
+        raise RequestError(str(exc)) from None
     return prepared
+
+
+def _db_deadlines(lookup: Lookup) -> dict[int, float]:
+    get = getattr(lookup, "subtask_deadlines", None)
+    return dict(get()) if get is not None else {}

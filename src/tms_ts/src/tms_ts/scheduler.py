@@ -10,6 +10,7 @@ import heapq
 import itertools
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,6 +37,9 @@ class Run:
     cancel_requested: bool = False
     seq: int = 0
     handle: Any = None           # the executing machine, for cancel
+    estimate: float = 0.0        # expected duration (s of the scheduler's clock), for selection
+    started_at: float | None = None
+    abort_reason: str = ""       # set when a deadline ends the run: it ends aborted with this
     done: threading.Event = field(default_factory=threading.Event, repr=False)
 
 
@@ -48,8 +52,10 @@ class Scheduler:
     """
 
     def __init__(self, execute: Callable[[Run], tuple[str, str]],
-                 on_change: Callable[[Run], None] | None = None) -> None:
+                 on_change: Callable[[Run], None] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self._execute = execute
+        self._clock = clock
         self._on_change = on_change or (lambda run: None)
         self._lock = threading.Lock()
         self._queues: dict[int, list[tuple[int, int, Run]]] = {}
@@ -58,9 +64,31 @@ class Scheduler:
         self._seq = itertools.count(1)
         self._ids = itertools.count(1)
         self._closed = False
+        self.keep_ended = 1000  # ended runs kept for get() / cancel() answers
 
     def new_run_id(self) -> int:
-        return next(self._ids)
+        with self._lock:
+            return next(self._ids)
+
+    def reserve_ids(self, last_used: int) -> None:
+        """Make new run ids start after ``last_used`` (ids stay unique across restarts)."""
+        with self._lock:
+            current = next(self._ids)
+            self._ids = itertools.count(max(current, last_used + 1))
+
+    def waiting(self, robot_id: int, priority: int = 0) -> float:
+        """Seconds of work ahead of a new run of ``priority`` on ``robot_id``: the rest of the
+        running run's estimate and every queued run that would start first."""
+        with self._lock:
+            total = 0.0
+            running = self._busy.get(robot_id)
+            if running is not None:
+                elapsed = self._clock() - (running.started_at or self._clock())
+                total += max(0.0, running.estimate - elapsed)
+            for _, _, run in self._queues.get(robot_id, []):
+                if run.priority >= priority:
+                    total += run.estimate
+            return total
 
     def submit(self, run: Run) -> None:
         """Queue ``run``; it starts at once when its robot is idle."""
@@ -116,6 +144,39 @@ class Scheduler:
                 return False, f"run {run_id}: preempt failed: {exc}"
         return True, f"run {run_id}: preempt requested"
 
+    def cancel_robot(self, robot_id: int) -> list[tuple[int, bool, str]]:
+        """Cancel every queued and running run of ``robot_id``: [(run id, ok, message)]."""
+        with self._lock:
+            ids = [r.run_id for _, _, r in self._queues.get(robot_id, [])]
+            running = self._busy.get(robot_id)
+        out = [(run_id, *self.cancel(run_id)) for run_id in sorted(ids)]
+        if running is not None:
+            out.insert(0, (running.run_id, *self.cancel(running.run_id)))
+        return out
+
+    def runs(self) -> list[Run]:
+        """Every run known to this scheduler (queued, running and ended), by id."""
+        with self._lock:
+            return [self._runs[k] for k in sorted(self._runs)]
+
+    def forget_ended(self, keep: int = 1000) -> int:
+        """Drop ended runs beyond the newest ``keep`` (the journal holds them); return how many."""
+        with self._lock:
+            ended = sorted(k for k, r in self._runs.items() if r.state in FINAL_STATES)
+            drop = ended[:max(0, len(ended) - keep)]
+            for k in drop:
+                del self._runs[k]
+            return len(drop)
+
+    def close(self) -> list[Run]:
+        """Refuse new runs and take the queued ones out without ending them (a journal keeps
+        them for the next start); running runs go on. Returns the queued runs."""
+        with self._lock:
+            self._closed = True
+            queued = [r for q in self._queues.values() for _, _, r in sorted(q)]
+            self._queues.clear()
+        return queued
+
     def shutdown(self, timeout: float = 5.0) -> None:
         """Refuse new runs, drop queued ones, preempt running ones and wait (bounded)."""
         with self._lock:
@@ -139,6 +200,7 @@ class Scheduler:
             _, _, run = heapq.heappop(self._queues[robot_id])
             self._busy[robot_id] = run
             run.state = RUNNING
+            run.started_at = self._clock()
         self._notify(run)
         threading.Thread(target=self._work, args=(run,), name=f"tms_ts_run_{run.run_id}",
                          daemon=True).start()
@@ -155,9 +217,12 @@ class Scheduler:
             run.state, run.message = state, message
             run.handle = None
             self._busy.pop(run.robot_id, None)
+            prune = len(self._runs) > self.keep_ended + 100
         run.done.set()
         self._notify(run)
         self._dispatch(run.robot_id)
+        if prune:  # memory stays flat however many runs pass; the journal keeps them all
+            self.forget_ended(self.keep_ended)
 
     def _notify(self, run: Run) -> None:
         try:

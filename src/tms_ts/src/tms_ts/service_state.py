@@ -467,6 +467,7 @@ class ServiceState(smach.State):
         self._lock = threading.Lock()
         self._inflight: set[_Connection] = set()
         self._preempt_event = threading.Event()
+        self._abort_reason = ""
         self._resolved: tuple[str, str] | None = None  # (caller id, resolved name)
 
     # -- preemption ---------------------------------------------------------------------------
@@ -479,6 +480,12 @@ class ServiceState(smach.State):
             conns = list(self._inflight)
         for conn in conns:
             conn.close()
+
+    def abort(self, reason: str) -> None:
+        """End the execute in progress (or the next one) ``'aborted'`` with ``reason``: a
+        preempt whose outcome is an abort, for deadlines. A response already received wins."""
+        self._abort_reason = reason or "aborted"
+        self.request_preempt()
 
     def service_preempt(self) -> None:
         smach.State.service_preempt(self)
@@ -498,6 +505,12 @@ class ServiceState(smach.State):
         except Exception as exc:  # noqa: BLE001 - smach would leave is_running() true
             outcome, message, response = "aborted", f"internal error: {exc!r}", None
             _log.error("ServiceState %s: %s\n%s", self.label, message, traceback.format_exc())
+        reason = self._abort_reason
+        if reason:
+            self._abort_reason = ""
+            if outcome != "succeeded":
+                outcome, message = "aborted", reason
+            self.service_preempt()
         self.last_message = message
         self.last_response = response
         if message:

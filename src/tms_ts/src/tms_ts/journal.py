@@ -1,0 +1,189 @@
+"""The task scheduler's side of the run journal: entries out to the DB, in order, never dropped,
+and the recovery of runs after a restart. ROS-free.
+
+Entries are dicts with the fields of ``tms_msg_db/JournalEntry``. :class:`JournalWriter` keeps
+them in memory and a background thread hands them to ``sink(batch)`` (the DB's
+``tms_db/journal_write``) in the order they were made. When the DB is not there the batch stays
+and is retried with backoff, so a DB restart loses nothing; a batch the DB rejects is retried
+entry by entry, so one bad entry is logged and skipped while the others are stored.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from datetime import UTC, datetime
+from typing import Any
+
+_log = logging.getLogger("tms_ts.journal")
+
+RESTARTED = "scheduler restarted"
+# entries handed to the DB in one call
+BATCH = 200
+# backoff while the DB is unreachable (s)
+RETRY_FIRST, RETRY_MAX = 0.1, 2.0
+# entries kept in memory while the DB is away before each new one is also logged as a warning
+WARN_BACKLOG = 100_000
+
+# ts_req request fields kept in the journal (enough to re-prepare a queued run after a restart)
+REQUEST_FIELDS = ("rostime", "task_id", "robot_id", "object_id", "user_id", "place_id",
+                  "priority", "run_timeout", "timeout_subtask_ids", "timeout_seconds")
+
+
+class Unavailable(Exception):
+    """The sink could not be reached (retry later)."""
+
+
+class Rejected(Exception):
+    """The sink refused the batch (retrying the same batch will not help)."""
+
+
+def now_iso() -> str:
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+def request_json(request: Any, **extra: Any) -> str:
+    """The request's fields as JSON text (plus ``extra``, e.g. the chosen robot)."""
+    data: dict[str, Any] = {}
+    for name in REQUEST_FIELDS:
+        value = request.get(name) if isinstance(request, dict) else getattr(request, name, None)
+        if value is None:
+            continue
+        if isinstance(value, list | tuple):
+            value = list(value)
+        data[name] = value
+    data.update(extra)
+    return json.dumps(data, sort_keys=True)
+
+
+def parse_request(text: str) -> dict[str, Any]:
+    """The request dict back from the journal (JSON only: nothing is evaluated)."""
+    data = json.loads(text or "{}")
+    if not isinstance(data, dict):
+        raise ValueError("journalled request is not a JSON object")
+    return data
+
+
+class JournalWriter:
+    """Ordered, lossless, asynchronous journal writes (see the module docstring)."""
+
+    def __init__(self, sink: Callable[[list[dict]], None]) -> None:
+        self._sink = sink
+        self._queue: deque[dict] = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._inflight = 0
+        self.stored = 0
+        self.skipped = 0
+        self.retries = 0
+        self._thread = threading.Thread(target=self._loop, name="tms_ts_journal", daemon=True)
+        self._thread.start()
+
+    def add(self, entry: dict) -> None:
+        entry.setdefault("time", now_iso())
+        with self._cond:
+            self._queue.append(entry)
+            if len(self._queue) >= WARN_BACKLOG:
+                _log.warning("journal: %d entries waiting for the database", len(self._queue))
+            self._cond.notify()
+
+    def backlog(self) -> int:
+        with self._cond:
+            return len(self._queue) + self._inflight
+
+    def flush(self, timeout: float) -> bool:
+        """Wait (bounded) until everything added so far is stored; True if it was."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self._queue or self._inflight:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.05))
+        return True
+
+    def close(self, timeout: float = 2.0) -> bool:
+        """Flush (bounded) and stop; True if nothing was left unstored."""
+        ok = self.flush(timeout)
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(0.5)
+        if not ok:
+            _log.error("journal: %d entries could not be stored before shutdown",
+                       self.backlog())
+        return ok
+
+    def _loop(self) -> None:
+        delay = RETRY_FIRST
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait()
+                if self._closed and not self._queue:
+                    return
+                batch = [self._queue.popleft() for _ in range(min(BATCH, len(self._queue)))]
+                self._inflight = len(batch)
+            try:
+                self._store(batch)
+                delay = RETRY_FIRST
+            except Unavailable as exc:
+                with self._cond:  # put it back in front, in order, and wait before retrying
+                    self._queue.extendleft(reversed(batch))
+                    self._inflight = 0
+                    closed = self._closed
+                self.retries += 1
+                if self.retries == 1 or self.retries % 50 == 0:
+                    _log.warning("journal: database unavailable (%s); %d entries kept, retrying",
+                                 exc, self.backlog())
+                if closed:
+                    return
+                with self._cond:
+                    self._cond.wait(delay)
+                delay = min(delay * 2, RETRY_MAX)
+                continue
+            with self._cond:
+                self._inflight = 0
+                self._cond.notify_all()
+
+    def _store(self, batch: list[dict]) -> None:
+        try:
+            self._sink(batch)
+            self.stored += len(batch)
+            return
+        except Rejected as exc:
+            if len(batch) == 1:
+                self.skipped += 1
+                _log.error("journal: entry rejected by the database, skipped: %s (%s)",
+                           exc, batch[0])
+                return
+        for entry in batch:  # isolate the bad entry; keep the good ones, in order
+            self._store([entry])
+
+
+def recover(unfinished: Iterable[dict], resubmit: Callable[[dict], str | None],
+            end: Callable[[dict, str], None]) -> tuple[list[int], list[int]]:
+    """Deal with the runs a previous scheduler left unfinished (journal rows, oldest first).
+
+    A run that was running ends aborted (``end(row, RESTARTED)``: its robot must be stopped); a
+    queued one is handed to ``resubmit(row)`` in its original order, which returns None when
+    queued again or the reason it could not be (then it ends aborted with that reason).
+    Returns (requeued run ids, aborted run ids).
+    """
+    requeued: list[int] = []
+    aborted: list[int] = []
+    for row in unfinished:
+        run_id = int(row["run_id"])
+        if row.get("state") == "queued":
+            why = resubmit(row)
+            if why is None:
+                requeued.append(run_id)
+                continue
+            end(row, f"{RESTARTED}; could not queue it again: {why}")
+        else:
+            end(row, RESTARTED)
+        aborted.append(run_id)
+    return requeued, aborted
