@@ -527,3 +527,24 @@ def test_shutdown_leaves_queued_runs_queued_and_aborts_running_ones(rig):
     assert queued not in r.reporter.final
     states = [e.get("state") for e in store.entries if e["run_id"] == queued and e.get("state")]
     assert states == ["queued"]
+
+
+def test_each_run_is_handed_to_the_live_view_and_taken_off_with_its_outcome(rig):
+    class View:
+        def __init__(self) -> None:
+            self.log = []
+
+        def add(self, path, sm, local_data):
+            self.log.append(("add", path, type(sm).__name__, local_data["robot_id"]))
+
+        def remove(self, path, info=""):
+            self.log.append(("remove", path, info.split(":")[0]))
+
+    r = rig()
+    r.tm.executor.introspector = view = View()
+    got = r.tm.request(req(robot=A))
+    r.reporter.wait(got.run_id)
+    time.sleep(0.05)
+    path = f"/run_{got.run_id}"
+    assert view.log == [("add", path, "SeriesContainer", A),
+                        ("remove", path, "ENDED succeeded")]

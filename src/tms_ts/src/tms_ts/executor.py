@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from tms_ts import builder, emitter, rpn
+from tms_ts import builder, emitter, introspection, rpn
 from tms_ts.deadlines import DeadlineMonitor
 from tms_ts.prepare import PreparedTask
 from tms_ts.scheduler import ABORTED, PREEMPTED, RUNNING, SUCCEEDED, Run
@@ -113,9 +113,18 @@ class Executor:
 
     @staticmethod
     def introspection_path(run: Run) -> str:
-        return f"run_{run.run_id}"
+        return introspection.run_path(run.run_id)
 
     def __call__(self, run: Run) -> tuple[str, str]:
+        path = self.introspection_path(run)
+        result: tuple[str, str] | None = None
+        try:
+            result = self._execute(run, path)
+            return result
+        finally:
+            self._introspect("remove", path, result)
+
+    def _execute(self, run: Run, path: str) -> tuple[str, str]:
         task: PreparedTask = run.payload
         observer = RunObserver(run, len(rpn.leaves(task.tree)), self.timing, self.reporter,
                                self.monitor)
@@ -124,7 +133,6 @@ class Executor:
                                 wait_timeout=self.wait_timeout, call_timeout=self.call_timeout)
         self.timing.open_run(run.run_id, machine.total)
         states = leaf_states(machine.sm)
-        path = self.introspection_path(run)
         try:
             self._save_script(run, task)
             run.handle = machine.sm
@@ -165,7 +173,6 @@ class Executor:
             self.monitor.forget(run.run_id)
             with self._lock:
                 self._live.pop(run.run_id, None)
-            self._introspect("remove", path)
             self.timing.close_run(run.run_id)
 
     def _stop(self, run: Run, reason: str) -> None:
@@ -186,7 +193,9 @@ class Executor:
                                                  "task_name": run.task_name,
                                                  "robot_id": run.robot_id})
             else:
-                self.introspector.remove(path)
+                (result,) = args
+                self.introspector.remove(path, info=f"ENDED {result[0]}: {result[1]}"
+                                         if result else "ENDED")
         except Exception:  # noqa: BLE001 - the live view must never break a run
             _log.exception("introspection %s failed for %s", what, path)
 
