@@ -14,4 +14,10 @@
   <exec_depend>rosbag</exec_depend>
   <exec_depend>tms_sim</exec_depend>
   <exec_depend>tms_ss</exec_depend>
+  <exec_depend>rviz</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>tms_msg_ts</exec_depend>
+  <exec_depend>tms_msg_sim</exec_depend>
 </package>
