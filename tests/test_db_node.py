@@ -1,6 +1,9 @@
-"""tms_db_manager over ROS: reader conventions, writes on tms_db_data, errors, DbClient."""
+"""tms_db_manager over ROS: reader conventions, writes on tms_db_data, errors, DbClient, the
+journal services and JournalClient (SQLite; one round trip on PostgreSQL)."""
 from __future__ import annotations
 
+import contextlib
+import json
 import math
 import os
 import signal
@@ -8,17 +11,20 @@ import signal
 import pytest
 from rosutil import rosrun, stop_process, wait_for
 
-from tms_db.client import DbClient, DbError, DbUnavailable
-from tms_msg_db.msg import Tmsdb, TmsdbStamped
-from tms_msg_db.srv import TmsdbGetData
+from tms_db.client import DbClient, DbError, DbUnavailable, JournalClient, remote_error
+from tms_msg_db.msg import JournalEntry, Tmsdb, TmsdbStamped
+from tms_msg_db.srv import JournalRead, JournalWrite, TmsdbGetData
+
+pytest_plugins = ["pgserver"]
 
 START_TIMEOUT = 30.0  # generous bound for a cold rospy start on a loaded machine
 
 
-def start_node(rospy, db_path, log, service="tms_db_reader", name="tms_db_manager"):
+def start_node(rospy, db_path, log, service="tms_db_reader", name="tms_db_manager",
+               db_url=None):
     # a node name of its own per start so a restart never races the old registration
-    proc = rosrun("tms_db", "tms_db_manager", name=name, params={"db_path": str(db_path)},
-                  log=log)
+    params = {"db_url": db_url} if db_url else {"db_path": str(db_path)}
+    proc = rosrun("tms_db", "tms_db_manager", name=name, params=params, log=log)
     try:
         rospy.wait_for_service(service, timeout=START_TIMEOUT)
     except rospy.ROSException:
@@ -26,6 +32,15 @@ def start_node(rospy, db_path, log, service="tms_db_reader", name="tms_db_manage
         raise AssertionError(f"tms_db_manager did not serve {service}; log:\n"
                              f"{log.read_text(errors='replace')}") from None
     return proc
+
+
+def all_stopped(pid):
+    """Every thread of process ``pid`` is stopped (state T)."""
+    states = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/stat") as f:
+            states.append(f.read().rsplit(")", 1)[1].split()[0])
+    return all(st in ("T", "t") for st in states)
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +78,7 @@ def test_db_file_created_and_start_logged(db_node):
                     and log.read_text(errors="replace"), 10.0, what="start log line")
     assert str(base / "ros_home" / "tms.sqlite") in text
     assert "seed.yaml" in text and "current states seeded" in text
+    assert "engine sqlite" in text and "journal: 0 runs (0 unfinished), max run id 0" in text
 
 
 def test_reader_conventions(reader):
@@ -137,6 +153,8 @@ def test_db_client(db_node):
         assert str(err.value).startswith("unknown type 'ロボット'")
         with pytest.raises(DbError, match="unknown Tmsdb field"):
             client.read(colour="red")
+        with pytest.raises(DbError, match="query cannot be sent"):
+            client.read(id="2002")  # not an int32
         assert client.definition(8001).name == "get_object"  # still usable after errors
     finally:
         client.close()
@@ -171,6 +189,8 @@ def test_restart_keeps_state_and_client_reconnects(rospy_node, tmp_path):
             # a frozen server: the call on the open connection is bounded by call_timeout
             client.call_timeout = 0.5
             os.killpg(proc.pid, signal.SIGSTOP)
+            # a busy machine may let a thread of the node answer before the stop reaches it
+            wait_for(lambda: all_stopped(proc.pid), 10.0, what="the node to be stopped")
             try:
                 with pytest.raises(DbUnavailable, match="did not answer within 0.5 s"):
                     client.current(7001)
@@ -186,3 +206,168 @@ def test_restart_keeps_state_and_client_reconnects(rospy_node, tmp_path):
             os.environ.pop("ROS_NAMESPACE", None)
         else:
             os.environ["ROS_NAMESPACE"] = env_ns
+
+
+# ----------------------------------------------------------------- the journal services
+
+@contextlib.contextmanager
+def namespace(ns):
+    """Start nodes in ``ns`` (a namespace of their own, apart from the module's node)."""
+    old = os.environ.get("ROS_NAMESPACE")
+    os.environ["ROS_NAMESPACE"] = ns
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("ROS_NAMESPACE", None)
+        else:
+            os.environ["ROS_NAMESPACE"] = old
+
+
+def journal_client(ns="", **kw):
+    prefix = f"{ns}/" if ns else ""
+    return JournalClient(write_service=f"{prefix}tms_db/journal_write",
+                         read_service=f"{prefix}tms_db/journal_read", **kw)
+
+
+REQUEST = json.dumps({"task_id": 8001, "robot_id": 2002, "object_id": 7001, "user_id": 1001})
+
+
+def test_journal_round_trip_with_the_client(db_node):
+    client = journal_client()
+    try:
+        client.write([{"kind": "run", "run_id": 41, "task_id": 8001, "task_name": "get_object",
+                       "robot_id": 2002, "state": "queued", "request": REQUEST, "stamp": 1.5},
+                      {"kind": "event", "run_id": 41, "state": "running", "stamp": 2.0,
+                       "message": "started"},
+                      {"kind": "event", "run_id": 41, "label": "move", "subtask_id": 9001,
+                       "arg": [7001], "stamp": 3.0, "message": "move: succeeded"}])
+        runs, events, top = client.read(run_id=41, events=True)
+        assert top >= 41
+        [r] = runs
+        assert (r["task_id"], r["task_name"], r["robot_id"], r["state"], r["request"]) == (
+            8001, "get_object", 2002, "running", REQUEST)
+        assert r["submitted"].endswith("Z") and r["started"] and r["ended"] == ""
+        assert (r["submitted_stamp"], r["started_stamp"]) == (1.5, 2.0)
+        assert [(e["kind"], e["label"], e["arg"], e["message"]) for e in events] == [
+            ("event", "", [], "started"), ("event", "move", [7001.0], "move: succeeded")]
+        assert [r["run_id"] for r in client.read(state="unfinished")[0]] == [41]
+        # a retried batch stores nothing twice
+        client.write([{"kind": "event", "run_id": 41, "label": "move", "subtask_id": 9001,
+                       "arg": [7001], "stamp": 3.0, "message": "move: succeeded"}])
+        assert len(client.read(run_id=41, events=True)[1]) == 2
+        client.write([{"kind": "event", "run_id": 41, "state": "succeeded", "stamp": 9.0}])
+        assert client.read(state="unfinished")[0] == []
+        [done], _, _ = client.read(state="succeeded", robot_id=2002)
+        assert (done["run_id"], done["ended_stamp"]) == (41, 9.0)
+    finally:
+        client.close()
+
+
+def test_journal_client_rejections(db_node):
+    client = journal_client()
+    try:
+        with pytest.raises(DbError) as err:  # checked before it is sent
+            client.write([{"kind": "run", "run_id": 42}, {"kind": "run", "run_id": 0}])
+        assert str(err.value).startswith("entry 1 (run 0): field 'run_id' = 0 is not a run id")
+        with pytest.raises(DbError) as err:  # only the node knows which runs exist
+            client.write([{"kind": "event", "run_id": 4242, "message": "orphan"}])
+        assert str(err.value).startswith("entry 0 (run 4242): an event for run 4242, which was "
+                                         "never created")
+        with pytest.raises(DbError, match="state 'bogus' is not"):
+            client.read(state="bogus")
+        with pytest.raises(DbError, match="run_id -1 must be 0"):
+            client.read(run_id=-1)  # checked before it is sent
+        assert client.read(run_id=4242) == ([], [], client.read()[2])
+    finally:
+        client.close()
+
+
+def test_journal_services_answer_bad_input_with_result_0(rospy_node, db_node):
+    write = rospy_node.ServiceProxy("tms_db/journal_write", JournalWrite)
+    read = rospy_node.ServiceProxy("tms_db/journal_read", JournalRead)
+    for entries, needle in [
+        ([JournalEntry(kind="bogus", run_id=1)], "entry 0 (run 1): field 'kind' = 'bogus'"),
+        ([JournalEntry(kind="run", run_id=43, stamp=math.nan)], "'stamp' = nan is not finite"),
+        ([JournalEntry(kind="run", run_id=43, request="not json")], "not valid JSON"),
+        ([JournalEntry(kind="run", run_id=43, message="x" * 70000)], "70000 bytes long"),
+        ([JournalEntry(kind="run", run_id=43),
+          JournalEntry(kind="event", run_id=43, state="finished")], "entry 1 (run 43)"),
+    ]:
+        response = write(entries=entries)
+        assert (response.result, response.stored) == (0, 0)
+        assert needle in response.message, response.message
+    response = read(run_id=43, state="", robot_id=0, limit=0, events=True)
+    assert (response.result, list(response.runs)) == (1, [])  # nothing of the bad batches
+    response = read(run_id=0, state="done", robot_id=0, limit=0, events=False)
+    assert response.result == 0 and "state 'done'" in response.message
+    ok = write(entries=[JournalEntry(kind="run", run_id=43, state="queued")])
+    assert (ok.result, ok.stored) == (1, 1)  # still serving
+
+
+def test_database_faults_are_unavailable_and_rejections_errors():
+    fault = remote_error("database error: lost the connection to PostgreSQL database x")
+    assert isinstance(fault, DbUnavailable) and "lost the connection" in str(fault)
+    rejected = remote_error("entry 0 (run 1): field 'kind' = 'x' is neither 'run' nor 'event'")
+    assert isinstance(rejected, DbError) and not isinstance(rejected, DbUnavailable)
+
+
+def test_journal_client_unavailable_within_its_bound(rospy_node):
+    client = JournalClient(timeout=0.3, write_service="nobody/journal_write",
+                           read_service="nobody/journal_read")
+    with pytest.raises(DbUnavailable, match="nobody/journal_write not available within 0.3 s"):
+        client.write([{"kind": "run", "run_id": 1}])
+    with pytest.raises(DbUnavailable, match="nobody/journal_read not available within 0.3 s"):
+        client.read()
+
+
+def test_journal_survives_a_killed_node(rospy_node, tmp_path):
+    ns, db, log = "tms_db_kill", tmp_path / "tms.sqlite", tmp_path / "node.log"
+    with namespace(ns):
+        proc = start_node(rospy_node, db, log, service=f"{ns}/tms_db/journal_write")
+        client = journal_client(ns, timeout=0.5)
+        try:
+            client.write([{"kind": "run", "run_id": k, "state": "queued"} for k in (1, 2, 3)])
+            client.write([{"kind": "event", "run_id": 1, "state": "running", "message": "go"}])
+            os.killpg(proc.pid, signal.SIGKILL)  # no clean shutdown
+            proc.wait(10)
+            with pytest.raises(DbUnavailable):
+                client.read()
+            proc = start_node(rospy_node, db, log, service=f"{ns}/tms_db/journal_write",
+                              name="tms_db_manager_2")
+            runs, events, top = client.read(state="unfinished", events=True)
+            assert [(r["run_id"], r["state"]) for r in runs] == [(1, "running"), (2, "queued"),
+                                                                 (3, "queued")]
+            assert top == 3 and [e["message"] for e in events] == ["go"]
+            text = log.read_text(errors="replace")
+            assert "journal: 3 runs (3 unfinished), max run id 3" in text
+        finally:
+            client.close()
+            stop_process(proc)
+
+
+def test_journal_and_reader_on_postgresql(rospy_node, pg_server, tmp_path):
+    ns, log = "tms_db_pg", tmp_path / "node.log"
+    url = pg_server.create_database()
+    with namespace(ns):
+        proc = start_node(rospy_node, None, log, service=f"{ns}/tms_db/journal_read",
+                          name="tms_db_manager_pg", db_url=url)
+        client, db = journal_client(ns), DbClient(f"{ns}/tms_db_reader")
+        try:
+            text = wait_for(lambda: "definitions synced" in log.read_text(errors="replace")
+                            and log.read_text(errors="replace"), 10.0, what="start log line")
+            assert f"engine postgresql, database {url};" in text
+            assert db.definition(2002).etcdata == "capabilities;9001,9002,9003,9006,9007"
+            assert db.definition(9007).etcdata == "deadline;15"
+            client.write([{"kind": "run", "run_id": 7, "task_id": 8005, "robot_id": 2006,
+                           "state": "queued", "request": REQUEST},
+                          {"kind": "event", "run_id": 7, "state": "aborted",
+                           "message": "scheduler restarted"}])
+            [r], [e], top = client.read(run_id=7, events=True)
+            assert (r["state"], r["robot_id"], r["request"], top) == ("aborted", 2006, REQUEST, 7)
+            assert r["ended"] and e["message"] == "scheduler restarted"
+        finally:
+            client.close()
+            db.close()
+            stop_process(proc)
+    pg_server.drop_database(url)

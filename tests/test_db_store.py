@@ -1,19 +1,30 @@
-"""tms_db.store without ROS: seed contents, reader conventions, write validation, persistence."""
+"""tms_db.store without ROS: seed contents, reader conventions, write validation, persistence.
+
+Every test taking ``db_location`` or ``store`` runs on both engines: an SQLite file and a fresh
+database on a PostgreSQL server the session starts itself (tests/pgserver.py).
+"""
 from __future__ import annotations
 
 import math
 import sqlite3
+import threading
 
 import pytest
 
+from tms_db.engine import parse_location, redact
 from tms_db.store import (
+    DbConnectionError,
     DbError,
     Store,
     approach_poses,
+    capabilities_of,
+    deadline_of,
     default_db_path,
     default_seed_path,
     parse_angle,
 )
+
+pytest_plugins = ["pgserver"]
 
 SPEC_TASKS = {
     8001: ("get_object", "9001$oid 9002$oid + 9003$uid +"),
@@ -28,8 +39,8 @@ SUBTASKS = {9001: "move", 9002: "grasp", 9003: "give", 9004: "open", 9005: "clos
 
 
 @pytest.fixture
-def store(tmp_path):
-    s = Store(str(tmp_path / "db" / "tms.sqlite"))
+def store(db_location):
+    s = Store(db_location)
     yield s
     s.close()
 
@@ -284,10 +295,10 @@ task:
 """
 
 
-def test_restart_keeps_current_state_and_picks_up_new_seed_rows(tmp_path):
-    db, seed = tmp_path / "tms.sqlite", tmp_path / "seed.yaml"
+def test_restart_keeps_current_state_and_picks_up_new_seed_rows(tmp_path, db_location):
+    db, seed = db_location, tmp_path / "seed.yaml"
     seed.write_text(SMALL_SEED, encoding="utf-8")
-    with Store(str(db), str(seed)) as s:
+    with Store(db, str(seed)) as s:
         assert s.seed_stats == {"definitions": 3, "current": 1}
         s.write([{"id": 2002, "sensor": 3001, "x": 1.0, "y": 1.0}])
         s.write([{"id": 2002, "x": 2.0, "y": 2.0}])  # sensor 0 overwrites the seeded state
@@ -295,7 +306,7 @@ def test_restart_keeps_current_state_and_picks_up_new_seed_rows(tmp_path):
     seed.write_text(SMALL_SEED + '  - {id: 8010, name: new_task, etcdata: "9007$oid +"}\n'
                     "object:\n  - {id: 7001, name: chipstar_red, place: 6010, state: 1}\n",
                     encoding="utf-8")
-    with Store(str(db), str(seed)) as s:
+    with Store(db, str(seed)) as s:
         assert s.seed_stats == {"definitions": 5, "current": 1}  # only 7001 is new
         assert [(r["sensor"], r["x"]) for r in s.current(2002)] == [(0, 2.0), (3001, 1.0)]
         assert s.definition(8010)["etcdata"] == "9007$oid +"
@@ -304,13 +315,13 @@ def test_restart_keeps_current_state_and_picks_up_new_seed_rows(tmp_path):
         assert len(s.history(2002)) == 3
 
 
-def test_seed_wins_for_the_ids_it_lists(tmp_path):
-    db, seed = tmp_path / "tms.sqlite", tmp_path / "seed.yaml"
+def test_seed_wins_for_the_ids_it_lists(tmp_path, db_location):
+    db, seed = db_location, tmp_path / "seed.yaml"
     seed.write_text(SMALL_SEED, encoding="utf-8")
-    with Store(str(db), str(seed)) as s:
+    with Store(db, str(seed)) as s:
         s.write([{"id": 108005, "name": "renamed"}])
         assert s.definition(8005)["name"] == "renamed"
-    with Store(str(db), str(seed)) as s:
+    with Store(db, str(seed)) as s:
         assert s.definition(8005)["name"] == "simple_task"
 
 
@@ -327,25 +338,25 @@ def test_seed_wins_for_the_ids_it_lists(tmp_path):
     ("robot:\n  - {id: 2001, name: a, sensor: 3001, x: 1}\n", "'sensor' = 3001"),
     ("robot: [\n", "not valid YAML"),
 ])
-def test_bad_seed_files_are_reported(tmp_path, text, needle):
+def test_bad_seed_files_are_reported(tmp_path, db_location, text, needle):
     seed = tmp_path / "seed.yaml"
     seed.write_text(text, encoding="utf-8")
     with pytest.raises(DbError) as err:
-        Store(str(tmp_path / "db.sqlite"), str(seed))
+        Store(db_location, str(seed))
     assert needle in str(err.value)
     assert str(seed) in str(err.value)
 
 
-def test_missing_seed_file_and_no_seed(tmp_path):
+def test_missing_seed_file_and_no_seed(tmp_path, db_location):
     with pytest.raises(DbError, match="not found"):
-        Store(str(tmp_path / "db.sqlite"), str(tmp_path / "nope.yaml"))
-    with Store(str(tmp_path / "empty.sqlite"), None) as s:
+        Store(db_location, str(tmp_path / "nope.yaml"))
+    with Store(db_location, None) as s:
         assert s.seed_stats == {"definitions": 0, "current": 0}
         assert s.definition(8001) is None
 
 
-def test_closed_store_raises(tmp_path):
-    s = Store(str(tmp_path / "db.sqlite"))
+def test_closed_store_raises(db_location):
+    s = Store(db_location)
     s.close()
     with pytest.raises(DbError, match="closed"):
         s.definition(8001)
@@ -373,3 +384,247 @@ def test_parse_angle():
     for bad in ("pie", "pi/0", True, None):
         with pytest.raises(ValueError):
             parse_angle(bad)
+
+
+# ----------------------------------------------------------------- capabilities and deadlines
+
+SPEC_CAPABILITIES = "capabilities;9001,9002,9003,9006,9007"
+SPEC_DEADLINES = {9001: 180.0, 9002: 90.0, 9003: 120.0, 9004: 60.0, 9005: 60.0, 9006: 90.0,
+                  9007: 15.0}
+
+
+def test_seed_robot_capabilities_and_subtask_deadlines(store):
+    for rid in (2002, 2006):
+        row = store.definition(rid)
+        assert row["etcdata"] == SPEC_CAPABILITIES, rid
+        assert capabilities_of(row["etcdata"]) == {9001, 9002, 9003, 9006, 9007}
+        assert not capabilities_of(row["etcdata"]) & {9004, 9005}  # neither opens nor closes
+    for sid, seconds in SPEC_DEADLINES.items():
+        row = store.definition(sid)
+        assert row["etcdata"] == f"deadline;{int(seconds)}", sid
+        assert deadline_of(row["etcdata"]) == seconds
+    # the robots' current rows (seeded poses) carry the same etcdata
+    assert store.current(2002)[0]["etcdata"] == SPEC_CAPABILITIES
+
+
+def test_capabilities_and_deadline_parsers():
+    assert capabilities_of("") is None and capabilities_of("kxp;1,2,3") is None
+    assert capabilities_of("capabilities;") == frozenset()
+    assert capabilities_of("capabilities;9001, 9007;") == {9001, 9007}
+    assert capabilities_of("kxp;1,2,3;capabilities;9002") == {9002}
+    assert deadline_of("") is None and deadline_of("size;8.0,4.5") is None
+    assert deadline_of("deadline;15") == 15.0 and deadline_of("deadline;0.5") == 0.5
+    for bad, needle in [
+        ("capabilities", "key;value pairs"),
+        ("capabilities;9001,x", "capability 1 = 'x' is not a subtask id"),
+        ("capabilities;9001,,9002", "capability 1 = ''"),
+        ("capabilities;8001", "capability 0 = 8001 is not a subtask id (9001..9999)"),
+        ("capabilities;-9001", "'-9001' is not a subtask id"),
+        ("capabilities;9001;capabilities;9002", "given twice"),
+    ]:
+        with pytest.raises(DbError) as err:
+            capabilities_of(bad)
+        assert needle in str(err.value), bad
+    for bad in ("deadline;0", "deadline;-5", "deadline;nan", "deadline;inf", "deadline;soon",
+                "deadline;"):
+        with pytest.raises(DbError, match="must be a finite number of seconds > 0"):
+            deadline_of(bad)
+    with pytest.raises(DbError, match="etcdata must be a string"):
+        capabilities_of(None)
+
+
+def test_approach_poses_skip_reserved_keys():
+    assert approach_poses("capabilities;9001,9002") == {}
+    assert approach_poses("size;8.0,4.5") == {}
+    assert approach_poses("kxp;1,2,3;capabilities;9001") == {"kxp": (1.0, 2.0, 3.0)}
+
+
+@pytest.mark.parametrize("record, needle", [
+    ({"id": 102002, "name": "smartpal5_1", "etcdata": "capabilities;9001,oops"},
+     "record 0 (id 102002): field 'etcdata': etcdata 'capabilities;9001,oops': capability 1"),
+    ({"id": 102006, "name": "kxp", "etcdata": "capabilities;1234"}, "(9001..9999)"),
+    ({"id": 102006, "name": "kxp", "etcdata": "capabilities"}, "key;value pairs"),
+    ({"id": 109001, "name": "move", "etcdata": "deadline;-1"}, "must be a finite number"),
+    ({"id": 109001, "name": "move", "etcdata": "deadline;forever"}, "'forever'"),
+])
+def test_bad_capabilities_or_deadline_in_a_definition_write(store, record, needle):
+    before = store.definition(record["id"] - 100000)
+    with pytest.raises(DbError) as err:
+        store.write([record])
+    assert needle in str(err.value)
+    assert store.definition(record["id"] - 100000) == before
+
+
+def test_definition_writes_change_capabilities_and_deadlines(store):
+    store.write([{"id": 102006, "name": "kxp", "etcdata": "capabilities;9001,9004,9005"},
+                 {"id": 109007, "name": "sensing", "etcdata": "deadline;2.5"},
+                 {"id": 102010, "name": "newbot"}])  # declares no capabilities: allowed
+    assert capabilities_of(store.definition(2006)["etcdata"]) == {9001, 9004, 9005}
+    assert deadline_of(store.definition(9007)["etcdata"]) == 2.5
+    assert capabilities_of(store.definition(2010)["etcdata"]) is None
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("robot:\n  - {id: 2001, name: r, capabilities: [9001, 8001]}\n", "8001 is not a subtask"),
+    ("robot:\n  - {id: 2001, name: r, capabilities: 9001}\n", "must be a list of subtask ids"),
+    ("robot:\n  - {id: 2001, name: r, capabilities: ['9001']}\n", "capabilities[0] must be"),
+    ("robot:\n  - {id: 2001, name: r, capabilities: [9001], etcdata: x}\n",
+     "give either 'capabilities' or 'etcdata'"),
+    ("robot:\n  - {id: 2001, name: r, etcdata: 'capabilities;x'}\n", "field 'etcdata'"),
+    ("robot:\n  - {id: 2001, name: r, deadline: 5}\n", "'deadline' is for subtask rows"),
+    ("subtask:\n  - {id: 9001, name: move, capabilities: [9001]}\n", "for robot rows"),
+    ("subtask:\n  - {id: 9001, name: move, deadline: 0}\n", "finite number of seconds > 0"),
+    ("subtask:\n  - {id: 9001, name: move, deadline: .inf}\n", "'deadline'"),
+    ("subtask:\n  - {id: 9001, name: move, deadline: soon}\n", "number of seconds"),
+    ("subtask:\n  - {id: 9001, name: move, etcdata: 'deadline;-3'}\n", "field 'etcdata'"),
+])
+def test_bad_capabilities_and_deadlines_in_the_seed(tmp_path, text, needle):
+    seed = tmp_path / "seed.yaml"
+    seed.write_text(text, encoding="utf-8")
+    with pytest.raises(DbError) as err:
+        Store(":memory:", str(seed))
+    assert needle in str(err.value) and str(seed) in str(err.value)
+
+
+def test_seed_capabilities_combine_with_approach_poses(tmp_path):
+    seed = tmp_path / "seed.yaml"
+    seed.write_text("robot:\n  - {id: 2001, name: r, capabilities: [9007, 9001, 9001],"
+                    " approach: {kxp: [1, 2, pi]}}\n"
+                    "subtask:\n  - {id: 9001, name: move, deadline: 2.5}\n", encoding="utf-8")
+    with Store(":memory:", str(seed)) as s:
+        etc = s.definition(2001)["etcdata"]
+        assert etc == "kxp;1.0,2.0,3.14159;capabilities;9001,9007"
+        assert capabilities_of(etc) == {9001, 9007}
+        assert approach_poses(etc) == {"kxp": (1.0, 2.0, 3.14159)}
+        assert s.definition(9001)["etcdata"] == "deadline;2.5"
+
+
+# ----------------------------------------------------------------- limits of stored values
+
+@pytest.mark.parametrize("record, needle", [
+    ({"id": 2002, "note": "a\x00b"}, "field 'note' contains a NUL character at position 1"),
+    ({"id": 2002, "tag": "\ud800"}, "field 'tag' is not valid Unicode text"),
+    ({"id": 2002, "etcdata": "x" * 65537}, "field 'etcdata' is 65537 bytes long; the limit is"),
+    ({"id": 2002, "name": "あ" * 21846}, "field 'name' is 65538 bytes long"),
+    ({"id": 2002, "place": 2 ** 31}, "field 'place' = 2147483648 is out of the int32 range"),
+    ({"id": 2002, "state": -(2 ** 31) - 1}, "field 'state' = -2147483649 is out of the int32"),
+    ({"id": 2002, "x": 10 ** 400}, "field 'x' = 1000"),
+    ({"id": 2 ** 70}, "out of the int32 range"),
+])
+def test_values_no_engine_can_store_are_rejected(store, record, needle):
+    before = store.history(2002)
+    with pytest.raises(DbError) as err:
+        store.write([record])
+    assert needle in str(err.value) and "record 0" in str(err.value)
+    assert store.history(2002) == before
+
+
+def test_values_round_trip_exactly(store):
+    x, note = 0.1 + 0.2, "x" * 65536
+    store.write([{"id": 6019, "sensor": 3001, "x": x, "y": -0.0, "ry": math.pi, "state": -7,
+                  "place": 2 ** 31 - 1, "note": note, "tag": "タグ;'\";--"}])
+    [row] = store.current(6019, 3001)
+    assert (row["x"], row["ry"], row["state"], row["place"]) == (x, math.pi, -7, 2 ** 31 - 1)
+    assert row["note"] == note and row["tag"] == "タグ;'\";--"
+    assert isinstance(row["x"], float) and isinstance(row["state"], int)
+
+
+def test_history_limit_is_bounded(store):
+    with pytest.raises(DbError, match="above the maximum"):
+        store.history(2002, limit=10 ** 9)
+
+
+# ----------------------------------------------------------------- engines and sharing
+
+def test_database_locations():
+    assert parse_location("/tmp/x.sqlite") == ("sqlite", "/tmp/x.sqlite")
+    assert parse_location("rel/x.sqlite") == ("sqlite", "rel/x.sqlite")
+    assert parse_location(":memory:") == ("sqlite", ":memory:")
+    assert parse_location("sqlite:///tmp/x.sqlite") == ("sqlite", "/tmp/x.sqlite")
+    url = "postgresql://tms@db.example:5433/tms?sslmode=require"
+    assert parse_location(url) == ("postgresql", url)
+    assert parse_location("postgres://h/db")[0] == "postgresql"
+    for bad, needle in [("", "empty"), ("   ", "empty"), (None, "must be a path or URL"),
+                        ("sqlite://host/x", "sqlite:///absolute"), ("sqlite://rel", "three"),
+                        ("mysql://u:pw@h/db", "unknown scheme 'mysql'")]:
+        with pytest.raises(DbError) as err:
+            parse_location(bad)
+        assert needle in str(err.value), bad
+        assert "pw" not in str(err.value)
+    assert redact("postgresql://tms:s3cret@h:5432/db") == "postgresql://tms:***@h:5432/db"
+    assert redact("postgresql://h/db?password=s3cret&sslmode=require") == (
+        "postgresql://h/db?password=***&sslmode=require")
+    assert redact("postgresql://tms@h/db") == "postgresql://tms@h/db"
+
+
+def test_sqlite_url_is_the_same_file_as_the_path(tmp_path):
+    path = tmp_path / "shared.sqlite"
+    with Store(str(path)) as s:
+        s.write([{"id": 6019, "sensor": 3001, "x": 1.25}])
+    with Store(f"sqlite://{path}", None) as s:
+        assert (s.engine_name, s.path) == ("sqlite", str(path))
+        assert s.current(6019, 3001)[0]["x"] == 1.25
+
+
+def test_postgres_connection_refused_names_the_url_without_password():
+    from rosutil import free_port
+
+    url = f"postgresql://tms:s3cret@127.0.0.1:{free_port()}/tms"
+    with pytest.raises(DbConnectionError) as err:
+        Store(url)
+    text = str(err.value)
+    assert text.startswith("cannot connect to PostgreSQL database postgresql://tms:***@127.0.0.1")
+    assert "s3cret" not in text and "refused" in text
+
+
+def test_postgres_missing_database_is_a_clear_error(pg_server):
+    url = pg_server.url("no_such_db")
+    with pytest.raises(DbConnectionError) as err:
+        Store(url)
+    assert url in str(err.value) and 'database "no_such_db" does not exist' in str(err.value)
+
+
+def test_postgres_store_reconnects_after_the_server_drops_it(pg_server):
+    db_location = pg_server.create_schema()
+    with Store(db_location) as s:
+        with s.lock:
+            pid = s.engine.execute("SELECT pg_backend_pid() AS pid").fetchone()["pid"]
+        pg_server.execute("postgres", f"SELECT pg_terminate_backend({int(pid)})")
+        with pytest.raises(DbConnectionError) as err:
+            s.definition(8001)
+        assert "lost the connection to PostgreSQL database" in str(err.value)
+        assert db_location in str(err.value)
+        assert s.definition(8001)["name"] == "get_object"  # the next call reconnects
+        s.write([{"id": 6019, "x": 0.5}])
+        assert s.current(6019)[0]["x"] == 0.5
+    pg_server.drop_schema(db_location)
+
+
+def test_two_connections_share_one_database(db_location):
+    # two hosts on one PostgreSQL database, or two processes on one SQLite file
+    with Store(db_location) as a, Store(db_location) as b:
+        assert b.seed_stats["current"] == 0  # a seeded it already
+        a.write([{"id": 6019, "sensor": 3001, "x": 2.5}])
+        assert b.current(6019, 3001)[0]["x"] == 2.5
+        b.write([{"id": 108006, "name": "from_b", "etcdata": "9001$oid +"}])
+        assert a.definition(8006)["name"] == "from_b"
+
+
+def test_threads_share_one_store(store):
+    errors = []
+
+    def writer(k):
+        try:
+            for n in range(20):
+                store.write([{"id": 6019, "sensor": 3001, "x": float(k * 100 + n)}])
+                store.current(7001)
+        except Exception as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert not errors
+    assert len(store.history(6019, 3001)) == 80

@@ -12,6 +12,13 @@
 #     aliases:  [spoken, names]       -> stored in `note` as "spoken;names" (any language,
 #                                        matched case-insensitively by name queries)
 #     approach: {robot: [x, y, yaw]}  -> stored in `etcdata` as "robot;x,y,yaw;robot2;x,y,yaw"
+#   and two for the robot selection and the subtask waits of the task scheduler:
+#     capabilities: [9001, 9002]      -> (robots) `etcdata` "capabilities;9001,9002": the subtask
+#                                        ids the robot can do (a robot without it declares none)
+#     deadline: 180                   -> (subtasks) `etcdata` "deadline;180": how long one subtask
+#                                        of this type may run, in seconds of ROS time
+#   etcdata is a list of key;value pairs: these keys may be combined in one row, or the etcdata
+#   written out directly instead (it is checked the same way).
 #   Angles (and any number) may be written as pi expressions: pi, -pi/2, 3*pi/4.
 #   A row that gives any of x, y, z, rr, rp, ry, place, state also seeds the current state
 #   (sensor 0 unless the row gives `sensor`) -- but only if that id has no current state yet.
@@ -43,9 +50,12 @@ person:
 
 robot:
   # start poses of the two experiments (paper section 4.2); the scenario overwrites them
+  # capabilities: move, grasp, give, random_move, sensing (neither opens nor closes doors)
   - {id: 2002, name: smartpal5_1, x: 5.50, y: 1.50, ry: pi, place: 5001,
+     capabilities: [9001, 9002, 9003, 9006, 9007],
      aliases: [SmartPalV, SmartPal V, SmartPal, スマートパル]}
   - {id: 2006, name: kxp, x: 4.70, y: 0.80, ry: 0.0, place: 5001,
+     capabilities: [9001, 9002, 9003, 9006, 9007],
      aliases: [KXP, ケーエックスピー]}
 
 furniture:
@@ -113,10 +123,11 @@ task:
   - {id: 8005, name: simple_task, etcdata: "9001$oid +", aliases: [go to, move to, 行って]}
 
 subtask:
-  - {id: 9001, name: move}
-  - {id: 9002, name: grasp}
-  - {id: 9003, name: give}
-  - {id: 9004, name: open}
-  - {id: 9005, name: close}
-  - {id: 9006, name: random_move}
-  - {id: 9007, name: sensing}
+  # deadline: seconds (ROS time) one subtask of this type may run; a request may override it
+  - {id: 9001, name: move, deadline: 180}
+  - {id: 9002, name: grasp, deadline: 90}
+  - {id: 9003, name: give, deadline: 120}
+  - {id: 9004, name: open, deadline: 60}
+  - {id: 9005, name: close, deadline: 60}
+  - {id: 9006, name: random_move, deadline: 90}
+  - {id: 9007, name: sensing, deadline: 15}

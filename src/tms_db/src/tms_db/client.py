@@ -1,6 +1,6 @@
-"""ROS client of ``tms_db_reader`` for the task scheduler, the user request and anyone else.
+"""ROS clients of tms_db_manager: ``tms_db_reader`` (DbClient) and the journal (JournalClient).
 
-One persistent connection per client (a new connection per call costs ~10x more), a bounded wait
+One persistent connection per service (a new connection per call costs ~10x more), a bounded wait
 for the service, one reconnect when the connection breaks (e.g. tms_db_manager restarted).
 """
 from __future__ import annotations
@@ -10,14 +10,27 @@ import threading
 import time
 from typing import Any
 
+import genpy
 import rospy
 from rospy.exceptions import ROSInternalException
 
+from tms_db.journal import ENTRY_FIELDS, RUN_FIELDS, check_entries, check_read_args
 from tms_db.store import DEFINITION_OFFSET, FIELDS, DbError
-from tms_msg_db.msg import Tmsdb
-from tms_msg_db.srv import TmsdbGetData
+from tms_msg_db.msg import JournalEntry, JournalRun, Tmsdb
+from tms_msg_db.srv import (
+    JournalRead,
+    JournalReadRequest,
+    JournalWrite,
+    JournalWriteRequest,
+    TmsdbGetData,
+)
 
-__all__ = ["DbClient", "DbError", "DbUnavailable", "to_msg", "to_record"]
+__all__ = ["DB_FAULT_PREFIX", "DbClient", "DbError", "DbUnavailable", "JournalClient",
+           "entry_to_dict", "entry_to_msg", "remote_error", "run_to_dict", "run_to_msg", "to_msg",
+           "to_record"]
+
+# How tms_db_manager begins the message of a fault of the database itself (not of the request).
+DB_FAULT_PREFIX = "database error: "
 
 # What rospy puts in front of the message of a ServiceException raised by the handler.
 _REMOTE_ERROR = "responded with an error: "
@@ -25,7 +38,8 @@ _HANDLER_PREFIXES = ("service cannot process request: ", "error processing reque
 
 
 class DbUnavailable(RuntimeError):
-    """``tms_db_reader`` cannot be reached within the client's bound."""
+    """A tms_db service cannot be reached within the client's bound, or the database behind it
+    failed (a retry later may succeed)."""
 
 
 class _CallTimeout(Exception):
@@ -110,16 +124,16 @@ class _Watchdog:
                     pass
 
 
-class DbClient:
-    """Reads the database over ``tms_db_reader`` (tms_msg_db/TmsdbGetData). Thread-safe.
+class _Channel:
+    """A persistent connection to one service: bounded waits, one reconnect. Thread-safe.
 
     ``timeout`` bounds the wait for the service to appear (on first use and on a reconnect);
     ``call_timeout`` bounds one call on an established connection.
     """
 
-    def __init__(self, service: str = "tms_db_reader", timeout: float = 2.0,
-                 call_timeout: float = 10.0) -> None:
+    def __init__(self, service: str, srv_type: Any, timeout: float, call_timeout: float) -> None:
         self.service = service
+        self.srv_type = srv_type
         self.timeout = float(timeout)
         self.call_timeout = float(call_timeout)
         self._proxy: rospy.ServiceProxy | None = None
@@ -134,7 +148,7 @@ class DbClient:
         except rospy.ROSException:
             raise DbUnavailable(
                 f"{self.service} not available within {self.timeout:g} s") from None
-        return rospy.ServiceProxy(self.service, TmsdbGetData, persistent=True)
+        return rospy.ServiceProxy(self.service, self.srv_type, persistent=True)
 
     def _drop(self) -> None:
         if self._proxy is not None:
@@ -144,31 +158,28 @@ class DbClient:
                 pass
             self._proxy = None
 
-    def _call(self, proxy: rospy.ServiceProxy, query: Tmsdb) -> list[Tmsdb]:
+    def _call_once(self, proxy: rospy.ServiceProxy, request: Any) -> Any:
         # closing the transport from the watchdog wakes a recv that would block forever
         self._watchdog.arm(self.call_timeout, proxy.close)
         try:
-            response = proxy(query)
+            response = proxy(request)
         except Exception:
             if self._watchdog.disarm():
                 raise _CallTimeout() from None
             raise
         if self._watchdog.disarm():
             raise _CallTimeout()
-        return list(response.tmsdb)
+        return response
 
-    def read(self, **fields: Any) -> list[Tmsdb]:
-        """Query with Tmsdb fields (the reader's conventions); returns a list of Tmsdb.
-
-        Raises DbError if the service rejects the query, DbUnavailable if it cannot be reached.
-        """
-        query = to_msg(fields)
+    def call(self, request: Any, what: str) -> Any:
+        """The response to ``request``; DbError if the service rejects it (or ``what`` cannot
+        be sent), DbUnavailable if the service cannot be reached or reports a database fault."""
         with self._lock:
             for attempt in (1, 2):
                 if self._proxy is None:
                     self._proxy = self._connect()
                 try:
-                    return self._call(self._proxy, query)
+                    return self._call_once(self._proxy, request)
                 except _CallTimeout:
                     self._drop()
                     raise DbUnavailable(f"{self.service} did not answer within "
@@ -176,21 +187,59 @@ class DbClient:
                 except rospy.ServiceException as exc:
                     remote = remote_message(exc)
                     if remote is not None:
-                        raise DbError(remote) from None
+                        raise remote_error(remote) from None
                     self._drop()  # broken or refused connection: reconnect once
                     if attempt == 2:
                         raise DbUnavailable(f"{self.service}: {exc}") from None
                 except rospy.ROSInterruptException:
                     self._drop()
                     raise DbUnavailable(f"{self.service}: node is shutting down") from None
-                except rospy.ROSSerializationException as exc:
+                except (rospy.ROSSerializationException, genpy.SerializationError) as exc:
                     self._drop()  # the half-written request may be left in the transport
-                    raise DbError(f"query cannot be sent: {exc}") from None
+                    raise DbError(f"{what} cannot be sent: {exc}") from None
                 except (OSError, rospy.ROSException, ROSInternalException) as exc:
                     self._drop()
                     if attempt == 2:
                         raise DbUnavailable(f"{self.service}: {exc}") from None
         raise AssertionError("unreachable")
+
+    def close(self) -> None:
+        with self._lock:
+            self._drop()
+
+
+def remote_error(message: str) -> DbError | DbUnavailable:
+    """The exception for an error message from tms_db_manager: a database fault (the message
+    starts with ``database error:``) is DbUnavailable, a rejected request DbError."""
+    if message.startswith(DB_FAULT_PREFIX):
+        return DbUnavailable(message)
+    return DbError(message)
+
+
+class DbClient:
+    """Reads the database over ``tms_db_reader`` (tms_msg_db/TmsdbGetData). Thread-safe.
+
+    ``timeout`` bounds the wait for the service to appear (on first use and on a reconnect);
+    ``call_timeout`` bounds one call on an established connection.
+    """
+
+    def __init__(self, service: str = "tms_db_reader", timeout: float = 2.0,
+                 call_timeout: float = 10.0) -> None:
+        self._channel = _Channel(service, TmsdbGetData, timeout, call_timeout)
+
+    service = property(lambda self: self._channel.service)
+    timeout = property(lambda self: self._channel.timeout,
+                       lambda self, v: setattr(self._channel, "timeout", float(v)))
+    call_timeout = property(lambda self: self._channel.call_timeout,
+                            lambda self, v: setattr(self._channel, "call_timeout", float(v)))
+
+    def read(self, **fields: Any) -> list[Tmsdb]:
+        """Query with Tmsdb fields (the reader's conventions); returns a list of Tmsdb.
+
+        Raises DbError if the service rejects the query, DbUnavailable if it cannot be reached.
+        """
+        query = to_msg(fields)
+        return list(self._channel.call(query, "query").tmsdb)
 
     def definition(self, id: int) -> Tmsdb | None:
         """The ID-table row of ``id`` (read as id + 100000), or None."""
@@ -212,5 +261,81 @@ class DbClient:
 
     def close(self) -> None:
         """Close the persistent connection (a later call reconnects)."""
-        with self._lock:
-            self._drop()
+        self._channel.close()
+
+
+def entry_to_msg(entry: dict[str, Any]) -> JournalEntry:
+    """A journal entry dict (JournalEntry field names; missing = default) as a message."""
+    unknown = sorted(str(k) for k in set(entry) - set(ENTRY_FIELDS))
+    if unknown:
+        raise DbError(f"unknown JournalEntry field(s) {', '.join(unknown)}")
+    return JournalEntry(**entry)
+
+
+def entry_to_dict(msg: JournalEntry) -> dict[str, Any]:
+    """A JournalEntry message as a dict (``arg`` a list of floats)."""
+    rec = {k: getattr(msg, k) for k in ENTRY_FIELDS}
+    rec["arg"] = [float(v) for v in rec["arg"]]
+    return rec
+
+
+def run_to_msg(run: dict[str, Any]) -> JournalRun:
+    """A journal run dict (JournalRun field names) as a message."""
+    unknown = sorted(str(k) for k in set(run) - set(RUN_FIELDS))
+    if unknown:
+        raise DbError(f"unknown JournalRun field(s) {', '.join(unknown)}")
+    return JournalRun(**run)
+
+
+def run_to_dict(msg: JournalRun) -> dict[str, Any]:
+    """A JournalRun message as a dict."""
+    return {k: getattr(msg, k) for k in RUN_FIELDS}
+
+
+class JournalClient:
+    """Writes and reads the task-run journal over ``tms_db/journal_write`` and
+    ``tms_db/journal_read``. Thread-safe; bounded like DbClient (``timeout`` for the service to
+    appear, ``call_timeout`` for one call).
+
+    A write that timed out may have been stored: writing the same batch again is harmless
+    (see :mod:`tms_db.journal`).
+    """
+
+    def __init__(self, timeout: float = 2.0, call_timeout: float = 10.0,
+                 write_service: str = "tms_db/journal_write",
+                 read_service: str = "tms_db/journal_read") -> None:
+        self._write = _Channel(write_service, JournalWrite, timeout, call_timeout)
+        self._read = _Channel(read_service, JournalRead, timeout, call_timeout)
+
+    def write(self, entries: list[dict[str, Any]]) -> None:
+        """Store a batch of entries (dicts of JournalEntry fields) atomically.
+
+        Raises DbError (naming entry index, run and field) if the batch is invalid or rejected,
+        DbUnavailable if the service cannot be reached, times out or reports a database fault.
+        """
+        checked = check_entries(entries)  # the same checks as the node's, before sending
+        request = JournalWriteRequest(entries=[entry_to_msg(e) for e in checked])
+        response = self._write.call(request, "journal entries")
+        if response.result != 1:
+            raise remote_error(response.message or "journal write rejected (no reason given)")
+
+    def read(self, run_id: int = 0, state: str = "", robot_id: int = 0, limit: int = 0,
+             events: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int]:
+        """(runs, events, max_run_id) as dicts; arguments as :meth:`tms_db.journal.Journal.read`.
+
+        Raises DbError if the request is rejected, DbUnavailable if the service cannot be
+        reached or reports a database fault.
+        """
+        check_read_args(run_id, state, robot_id, limit, events)  # as the node would
+        request = JournalReadRequest(run_id=run_id, state=state, robot_id=robot_id, limit=limit,
+                                     events=events)
+        response = self._read.call(request, "journal read request")
+        if response.result != 1:
+            raise remote_error(response.message or "journal read rejected (no reason given)")
+        return ([run_to_dict(r) for r in response.runs],
+                [entry_to_dict(e) for e in response.events], int(response.max_run_id))
+
+    def close(self) -> None:
+        """Close both persistent connections (a later call reconnects)."""
+        self._write.close()
+        self._read.close()

@@ -14,14 +14,21 @@ from tms_db.store import (
     TYPES,
     DbError,
     approach_poses,
+    check_etcdata,
     check_record,
     format_approach_poses,
+    format_capabilities,
+    format_deadline,
     parse_angle,
     type_of_id,
 )
 
-# Convenience keys of a seed row on top of the Tmsdb fields.
-_EXTRA_KEYS = ("aliases", "approach")
+# libyaml's loader when PyYAML has it (several times faster; the same documents)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+# Convenience keys of a seed row on top of the Tmsdb fields (the section a key is for, if one).
+_EXTRA_KEYS = ("aliases", "approach", "capabilities", "deadline")
+_KEY_SECTION = {"capabilities": "robot", "deadline": "subtask"}
 
 
 def load_seed(path: str) -> list[dict[str, Any]]:
@@ -31,7 +38,7 @@ def load_seed(path: str) -> list[dict[str, Any]]:
     """
     try:
         with open(path, encoding="utf-8") as f:
-            doc = yaml.safe_load(f)
+            doc = yaml.load(f, Loader=_LOADER)  # a safe loader (no Python objects)
     except FileNotFoundError:
         raise DbError(f"seed file {path} not found") from None
     except yaml.YAMLError as exc:
@@ -79,7 +86,11 @@ def _row(entry: Any, section: str, where: str) -> dict[str, Any]:
     unknown = sorted(set(entry) - set(FIELD_KINDS) - set(_EXTRA_KEYS))
     if unknown:
         raise DbError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; use Tmsdb field "
-                      f"names, 'aliases' or 'approach'")
+                      f"names, 'aliases', 'approach', 'capabilities' (robots) or 'deadline' "
+                      f"(subtasks)")
+    for key, only in _KEY_SECTION.items():
+        if key in entry and section != only:
+            raise DbError(f"{where}: {key!r} is for {only} rows, not {section!r}")
     rec: dict[str, Any] = {}
     for key, value in entry.items():
         if key in _EXTRA_KEYS:
@@ -97,13 +108,24 @@ def _row(entry: Any, section: str, where: str) -> dict[str, Any]:
         if "note" in entry:
             raise DbError(f"{where}: give either 'aliases' or 'note', not both")
         rec["note"] = _aliases(entry["aliases"], where)
+    # approach poses, capabilities and a deadline are key;value pairs of one etcdata string
+    etc = []
     if "approach" in entry:
+        etc.append(_approach(entry["approach"], where))
+    if "capabilities" in entry:
+        etc.append(_capabilities(entry["capabilities"], where))
+    if "deadline" in entry:
+        etc.append(_deadline(entry["deadline"], where))
+    if etc:
         if "etcdata" in entry:
-            raise DbError(f"{where}: give either 'approach' or 'etcdata', not both")
-        rec["etcdata"] = _approach(entry["approach"], where)
+            given = [k for k in ("approach", "capabilities", "deadline") if k in entry]
+            raise DbError(f"{where}: give either {' / '.join(map(repr, given))} or 'etcdata', "
+                          f"not both")
+        rec["etcdata"] = ";".join(t for t in etc if t)
     if not isinstance(rec.get("name"), str) or not rec["name"].strip():
         raise DbError(f"{where}: row needs a non-empty 'name'")
     definition = check_record(rec, where)
+    check_etcdata(section, definition["etcdata"], where)
     state = dict(definition) if any(k in entry for k in STATE_FIELDS) else None
     return {"definition": definition, "state": state}
 
@@ -141,3 +163,24 @@ def _approach(value: Any, where: str) -> str:
     text = format_approach_poses(poses)
     approach_poses(text)  # rejects NaN/inf with a clear message
     return text
+
+
+def _capabilities(value: Any, where: str) -> str:
+    if not isinstance(value, list):
+        raise DbError(f"{where}: 'capabilities' must be a list of subtask ids, got {value!r}")
+    for k, sid in enumerate(value):
+        if isinstance(sid, bool) or not isinstance(sid, int):
+            raise DbError(f"{where}: capabilities[{k}] must be a subtask id, got {sid!r}")
+    try:
+        return format_capabilities(value)
+    except DbError as exc:
+        raise DbError(f"{where}: 'capabilities': {exc}") from None
+
+
+def _deadline(value: Any, where: str) -> str:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DbError(f"{where}: 'deadline' must be a number of seconds, got {value!r}")
+    try:
+        return format_deadline(value)
+    except (DbError, OverflowError) as exc:
+        raise DbError(f"{where}: 'deadline' = {value!r}: {exc}") from None

@@ -1,24 +1,33 @@
-"""The ROS-TMS database in SQLite. ROS-free: records are plain dicts with the Tmsdb field names.
+"""The ROS-TMS database. ROS-free: records are plain dicts with the Tmsdb field names.
 
-Three tables:
+The engine is SQLite (a file, the embedded default) or PostgreSQL (a URL; several hosts share one
+database), see :mod:`tms_db.engine`. Three tables:
 
 * ``definitions`` -- the static ID table (one row per id: type, name, aliases in ``note``,
   ``etcdata`` such as a task's subtask string or a furniture's approach poses);
 * ``current`` -- the latest state per (id, sensor);
 * ``history`` -- every data write, in write order, with its time and sensor.
 
-The reader follows the original's conventions, see :meth:`Store.read`.
+The reader follows the original's conventions, see :meth:`Store.read`. The task-run journal
+(:mod:`tms_db.journal`) keeps its tables in the same database.
 """
 from __future__ import annotations
 
 import math
 import os
 import re
-import sqlite3
 import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+
+from tms_db.engine import Engine, open_engine
+from tms_db.errors import DbConnectionError, DbError
+
+__all__ = ["DbConnectionError", "DbError", "Store", "approach_poses", "capabilities_of",
+           "deadline_of", "check_etcdata", "default_db_path", "default_seed_path"]
 
 # Tmsdb fields in message order, with their kind.
 FIELD_KINDS: dict[str, type] = {
@@ -44,12 +53,19 @@ STATE_FIELDS = ("x", "y", "z", "rr", "rp", "ry", "place", "state")
 # Strings a current row borrows from the definition when it has none of its own.
 _INHERITED = ("type", "name", "etcdata", "note", "tag", "rfid", "extfile")
 
-_SQL_TYPE = {str: "TEXT", int: "INTEGER", float: "REAL"}
+_SQL_KIND = {str: "text", int: "int", float: "real"}
 _SCHEMA_VERSION = "1"
 
+# Field limits (the message types are int32 and string): bigger values are rejected, not cut.
+INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
+MAX_TEXT_BYTES = 65536  # one string field, UTF-8 encoded
+HISTORY_LIMIT_MAX = 1_000_000
 
-class DbError(ValueError):
-    """A bad query, write or seed file; the message names the field, id or value."""
+# etcdata is a ';'-separated list of key;value pairs. These keys hold values of their own; any
+# other key of a furniture (or robot) row is a robot name with its approach pose x,y,yaw.
+CAPABILITIES_KEY, DEADLINE_KEY = "capabilities", "deadline"
+RESERVED_ETCDATA_KEYS = (CAPABILITIES_KEY, DEADLINE_KEY, "size")
+SUBTASK_MIN, SUBTASK_MAX = 9001, 9999
 
 
 def default_db_path() -> str:
@@ -102,7 +118,11 @@ def normalise_name(name: str) -> str:
 
 
 def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
-    """Parse furniture ``etcdata`` ``name;x,y,yaw;name;x,y,yaw`` (m, rad) into {name: pose}."""
+    """Parse furniture ``etcdata`` ``name;x,y,yaw;name;x,y,yaw`` (m, rad) into {name: pose}.
+
+    Pairs under a reserved key (``capabilities``, ``deadline``, ``size``) are not poses and are
+    skipped, so a robot row may hold its capabilities and approach poses side by side.
+    """
     parts = [p.strip() for p in (etcdata or "").split(";")]
     while parts and not parts[-1]:
         parts.pop()  # tolerate a trailing ';' and an empty string
@@ -114,6 +134,8 @@ def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
         name, text = parts[k], parts[k + 1]
         if not name:
             raise DbError(f"approach poses {etcdata!r}: empty robot name at item {k}")
+        if name in RESERVED_ETCDATA_KEYS:
+            continue
         values = text.split(",")
         try:
             pose = tuple(float(v) for v in values)
@@ -127,6 +149,103 @@ def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
     return poses
 
 
+def _clip(text: str, limit: int = 80) -> str:
+    """``repr(text)``, cut to about ``limit`` characters for a message."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} chars)"
+
+
+def _etcdata_value(etcdata: Any, key: str) -> str | None:
+    """The value under ``key`` in ``key;value;key;value`` etcdata, or None if it has none."""
+    if not isinstance(etcdata, str):
+        raise DbError(f"etcdata must be a string, got {etcdata!r}")
+    parts = [p.strip() for p in etcdata.split(";")]
+    if len(parts) % 2 and not parts[-1]:
+        parts.pop()  # a trailing ';' (and the empty string); "key;" is a key with an empty value
+    if not parts:
+        return None
+    if len(parts) % 2:
+        raise DbError(f"etcdata {_clip(etcdata)}: expected key;value pairs, got {len(parts)} "
+                      f"';'-separated items")
+    found = None
+    for k in range(0, len(parts), 2):
+        if parts[k] == key:
+            if found is not None:
+                raise DbError(f"etcdata {_clip(etcdata)}: key {key!r} is given twice")
+            found = parts[k + 1]
+    return found
+
+
+def capabilities_of(etcdata: str) -> frozenset[int] | None:
+    """The subtask ids a robot can do, from ``capabilities;9001,9002,...`` in its etcdata.
+
+    None when the etcdata declares no capabilities; ``capabilities;`` (nothing) is the empty
+    set. Raises DbError on malformed text or an id outside 9001..9999.
+    """
+    value = _etcdata_value(etcdata, CAPABILITIES_KEY)
+    if value is None:
+        return None
+    if not value:
+        return frozenset()
+    ids = set()
+    for k, token in enumerate(value.split(",")):
+        token = token.strip()
+        if not token.isdigit() or not token.isascii():
+            raise DbError(f"etcdata {_clip(etcdata)}: capability {k} = {_clip(token)} is not a "
+                          f"subtask id")
+        sid = int(token)
+        if not SUBTASK_MIN <= sid <= SUBTASK_MAX:
+            raise DbError(f"etcdata {_clip(etcdata)}: capability {k} = {sid} is not a subtask id "
+                          f"({SUBTASK_MIN}..{SUBTASK_MAX})")
+        ids.add(sid)
+    return frozenset(ids)
+
+
+def deadline_of(etcdata: str) -> float | None:
+    """A subtask's deadline in seconds (ROS time), from ``deadline;<seconds>`` in its etcdata.
+
+    None when the etcdata declares none. Raises DbError on malformed text or a value that is
+    not a finite number > 0.
+    """
+    value = _etcdata_value(etcdata, DEADLINE_KEY)
+    if value is None:
+        return None
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise DbError(f"etcdata {_clip(etcdata)}: deadline {_clip(value)} must be a finite "
+                      f"number of seconds > 0")
+    return seconds
+
+
+def format_capabilities(ids: Any) -> str:
+    """``capabilities;9001,9002`` for subtask ids (sorted); checked like :func:`capabilities_of`."""
+    text = f"{CAPABILITIES_KEY};" + ",".join(str(i) for i in sorted(set(ids)))
+    capabilities_of(text)
+    return text
+
+
+def format_deadline(seconds: float) -> str:
+    """``deadline;180`` (integral seconds without a fraction); checked like :func:`deadline_of`."""
+    value = float(seconds)
+    text = f"{DEADLINE_KEY};" + (str(int(value)) if value.is_integer() and abs(value) < 1e15
+                                 else repr(value))
+    deadline_of(text)
+    return text
+
+
+def check_etcdata(type: str, etcdata: str, where: str) -> None:
+    """Reject a robot's malformed capabilities or a subtask's malformed deadline (DbError)."""
+    try:
+        if type == "robot":
+            capabilities_of(etcdata)
+        elif type == "subtask":
+            deadline_of(etcdata)
+    except DbError as exc:
+        raise DbError(f"{where}: field 'etcdata': {exc}") from None
+
+
 def format_approach_poses(poses: dict[str, Any]) -> str:
     """The inverse of :func:`approach_poses` (values rounded to 1e-5 m / rad)."""
     items = []
@@ -136,11 +255,25 @@ def format_approach_poses(poses: dict[str, Any]) -> str:
     return ";".join(items)
 
 
+def check_text(value: str, where: str, name: str, limit: int = MAX_TEXT_BYTES) -> None:
+    """Reject a string no engine can store as given: a NUL, a lone surrogate, over ``limit``."""
+    try:
+        size = len(value.encode("utf-8"))
+    except UnicodeEncodeError as exc:
+        raise DbError(f"{where}: field {name!r} is not valid Unicode text (character "
+                      f"{exc.start} is a lone surrogate)") from None
+    if size > limit:
+        raise DbError(f"{where}: field {name!r} is {size} bytes long; the limit is {limit}")
+    if "\x00" in value:
+        raise DbError(f"{where}: field {name!r} contains a NUL character at position "
+                      f"{value.index(chr(0))}")
+
+
 def check_record(rec: Any, where: str) -> dict[str, Any]:
     """A full, type-checked copy of ``rec``; raises DbError naming ``where``, field and value."""
     if not isinstance(rec, dict):
         raise DbError(f"{where}: not a record (a dict of Tmsdb fields) but {type(rec).__name__}")
-    unknown = sorted(set(rec) - set(FIELDS))
+    unknown = sorted(str(k) for k in set(rec) - set(FIELDS))
     if unknown:
         raise DbError(f"{where}: unknown field(s) {', '.join(unknown)}")
     out = dict(_DEFAULTS)
@@ -149,13 +282,19 @@ def check_record(rec: Any, where: str) -> dict[str, Any]:
         if kind is str:
             if not isinstance(value, str):
                 raise DbError(f"{where}: field {name!r} must be a string, got {value!r}")
+            check_text(value, where, name)
         elif kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise DbError(f"{where}: field {name!r} must be an integer, got {value!r}")
+            if not INT32_MIN <= value <= INT32_MAX:
+                raise DbError(f"{where}: field {name!r} = {value} is out of the int32 range")
         else:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise DbError(f"{where}: field {name!r} must be a number, got {value!r}")
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an int too big for a float
+                raise DbError(f"{where}: field {name!r} = {value} is not finite") from None
             if not math.isfinite(value):
                 raise DbError(f"{where}: field {name!r} = {value!r} is not finite")
         out[name] = value
@@ -163,88 +302,80 @@ def check_record(rec: Any, where: str) -> dict[str, Any]:
 
 
 class Store:
-    """The database: an SQLite file in WAL mode, one connection guarded by a lock."""
+    """The database: one connection (SQLite file in WAL mode, or PostgreSQL) guarded by a lock."""
 
     def __init__(self, path: str, seed_path: str | None = "", check_same_thread: bool = False):
         """Open (creating dirs and schema) ``path`` and synchronise it from ``seed_path``.
 
+        ``path`` is a file path or ``:memory:`` (SQLite), ``sqlite:///abs/path`` or
+        ``postgresql://user@host:port/dbname`` (see :mod:`tms_db.engine`).
         ``seed_path`` "" (the default) means the package's seed file, None means no seeding.
         After the sync ``seed_stats`` holds {"definitions": n, "current": m}.
         """
-        self.path = str(path) if str(path) == ":memory:" else os.path.expanduser(str(path))
-        if self.path != ":memory:":
-            parent = os.path.dirname(os.path.abspath(self.path))
-            os.makedirs(parent, exist_ok=True)
         self._lock = threading.RLock()
-        # autocommit mode: transactions are explicit (BEGIN IMMEDIATE ... COMMIT)
-        self._conn: sqlite3.Connection | None = sqlite3.connect(
-            self.path, check_same_thread=check_same_thread, isolation_level=None, timeout=5.0)
-        self._conn.row_factory = sqlite3.Row
-        self._conn.execute("PRAGMA journal_mode=WAL")
-        self._conn.execute("PRAGMA synchronous=NORMAL")
-        self._create_schema()
+        self._engine: Engine | None = open_engine(path, check_same_thread=check_same_thread)
+        #: the engine's name, "sqlite" or "postgresql"
+        self.engine_name = self._engine.name
+        #: the file path, or the URL without its password
+        self.path = self._engine.location
         self.seed_path = default_seed_path() if seed_path == "" else seed_path
         self.seed_stats = {"definitions": 0, "current": 0}
-        if self.seed_path is not None:
-            try:
+        try:
+            self._create_schema()
+            if self.seed_path is not None:
                 self.seed_stats = self.sync_seed(self.seed_path)
-            except Exception:
-                self.close()
-                raise
+        except BaseException:
+            self.close()
+            raise
 
     # ----------------------------------------------------------------- setup
 
     def _create_schema(self) -> None:
-        cols = {k: f"{k} {_SQL_TYPE[kind]} NOT NULL" for k, kind in FIELD_KINDS.items()}
+        types = self._db().types
+        cols = {k: f"{k} {types[_SQL_KIND[kind]]} NOT NULL" for k, kind in FIELD_KINDS.items()}
         rest = ", ".join(v for k, v in cols.items() if k not in ("id", "sensor"))
-        conn = self._db()
-        conn.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
-        conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (_SCHEMA_VERSION,))
-        conn.execute(f"CREATE TABLE IF NOT EXISTS definitions (id INTEGER PRIMARY KEY, "
-                     f"sensor INTEGER NOT NULL, {rest})")
-        conn.execute(f"CREATE TABLE IF NOT EXISTS current (id INTEGER NOT NULL, "
-                     f"sensor INTEGER NOT NULL, seq INTEGER NOT NULL, {rest}, "
-                     f"PRIMARY KEY (id, sensor))")
-        conn.execute(f"CREATE TABLE IF NOT EXISTS history (seq INTEGER PRIMARY KEY AUTOINCREMENT, "
-                     f"id INTEGER NOT NULL, sensor INTEGER NOT NULL, {rest})")
-        conn.execute("CREATE INDEX IF NOT EXISTS history_by_id ON history (id, sensor, seq)")
-        conn.execute("CREATE INDEX IF NOT EXISTS current_by_seq ON current (id, seq)")
+        num = types["int"]
+        with self.transaction(lock="schema") as db:
+            db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+            db.execute("INSERT INTO meta (key, value) VALUES ('schema', ?) "
+                       "ON CONFLICT (key) DO NOTHING", (_SCHEMA_VERSION,))
+            db.execute(f"CREATE TABLE IF NOT EXISTS definitions (id {num} PRIMARY KEY, "
+                       f"sensor {num} NOT NULL, {rest})")
+            db.execute(f"CREATE TABLE IF NOT EXISTS current (id {num} NOT NULL, "
+                       f"sensor {num} NOT NULL, seq {types['bigint']} NOT NULL, {rest}, "
+                       f"PRIMARY KEY (id, sensor))")
+            db.execute(f"CREATE TABLE IF NOT EXISTS history (seq {types['serial']}, "
+                       f"id {num} NOT NULL, sensor {num} NOT NULL, {rest})")
+            db.execute("CREATE INDEX IF NOT EXISTS history_by_id ON history (id, sensor, seq)")
+            db.execute("CREATE INDEX IF NOT EXISTS current_by_seq ON current (id, seq)")
 
     def sync_seed(self, seed_path: str) -> dict[str, int]:
         """Upsert every seed row into the ID table; seed the current state of ids without one."""
         from tms_db.seed import load_seed
 
         rows = load_seed(seed_path)
-        with self._lock:
-            conn = self._db()
-            conn.execute("BEGIN IMMEDIATE")
-            try:
-                for rec in rows:
-                    self._put_definition(rec["definition"])
-                seeded = 0
-                for rec in rows:
-                    state = rec["state"]
-                    if state is None:
-                        continue
-                    if conn.execute("SELECT 1 FROM current WHERE id = ? LIMIT 1",
-                                    (state["id"],)).fetchone():
-                        continue  # a restart keeps the latest state
-                    where = f"seed {seed_path}: id {state['id']}"
-                    self._check_sensor(state, where)
-                    self._put_data(state)
-                    seeded += 1
-                conn.execute("COMMIT")
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
+        # one seeding at a time, also when several hosts start on one PostgreSQL database
+        with self.transaction(lock="schema") as db:
+            db.executemany(_UPSERT_DEFINITION,
+                           [[r["definition"][k] for k in FIELDS] for r in rows])
+            have = {r["id"] for r in db.execute("SELECT DISTINCT id FROM current").fetchall()}
+            seeded = 0
+            for rec in rows:
+                state = rec["state"]
+                if state is None or state["id"] in have:
+                    continue  # a restart keeps the latest state
+                where = f"seed {seed_path}: id {state['id']}"
+                self._check_sensor(state, where)
+                self._put_data(state)
+                seeded += 1
         return {"definitions": len(rows), "current": seeded}
 
     def close(self) -> None:
         """Close the connection; later calls raise DbError."""
         with self._lock:
-            if self._conn is not None:
-                self._conn.close()
-                self._conn = None
+            if self._engine is not None:
+                self._engine.close()
+                self._engine = None
 
     def __enter__(self) -> Store:
         return self
@@ -252,10 +383,41 @@ class Store:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _db(self) -> sqlite3.Connection:
-        if self._conn is None:
+    def _db(self) -> Engine:
+        if self._engine is None:
             raise DbError(f"the database {self.path} is closed")
-        return self._conn
+        return self._engine
+
+    # ----------------------------------------------------------------- for tms_db's own modules
+
+    @property
+    def lock(self) -> threading.RLock:
+        """The lock every use of the connection holds (re-entrant)."""
+        return self._lock
+
+    @property
+    def engine(self) -> Engine:
+        """The open engine (DbError if closed); hold :attr:`lock` while using it."""
+        return self._db()
+
+    @contextmanager
+    def transaction(self, lock: str | None = None) -> Iterator[Engine]:
+        """Hold the lock, begin a write transaction, commit on success, roll back on any error.
+
+        ``lock`` names a lock that also serialises writers on other hosts (PostgreSQL; SQLite's
+        write transaction is exclusive anyway).
+        """
+        with self._lock:
+            db = self._db()
+            db.begin()
+            try:
+                if lock:
+                    db.lock(lock)
+                yield db
+                db.commit()
+            except BaseException:
+                db.rollback()
+                raise
 
     # ----------------------------------------------------------------- reading
 
@@ -348,6 +510,8 @@ class Store:
         self._check_query_sensor(sensor)
         if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
             raise DbError(f"history limit {limit!r} must be a positive integer")
+        if limit > HISTORY_LIMIT_MAX:
+            raise DbError(f"history limit {limit} is above the maximum {HISTORY_LIMIT_MAX}")
         sql, args = "SELECT * FROM history WHERE id = ?", [id]
         if sensor:
             sql += " AND sensor = ?"
@@ -366,31 +530,25 @@ class Store:
         """
         if not isinstance(records, list | tuple):
             raise DbError(f"write: expected a list of records, got {type(records).__name__}")
-        with self._lock:
-            conn = self._db()
-            conn.execute("BEGIN IMMEDIATE")
-            try:
-                for index, raw in enumerate(records):
-                    rid = raw.get("id") if isinstance(raw, dict) else None
-                    where = f"record {index} (id {rid})" if rid is not None else f"record {index}"
-                    rec = check_record(raw, where)
-                    if rec["id"] > DEFINITION_OFFSET:
-                        rec["id"] -= DEFINITION_OFFSET
-                        self._fill_type(rec, where)
-                        if not rec["name"].strip():
-                            raise DbError(f"{where}: a definition needs a name")
-                        self._put_definition(rec)
-                    else:
-                        self._fill_type(rec, where)
-                        self._check_sensor(rec, where)
-                        defn = self._definition_row(rec["id"])
-                        if not rec["name"] and defn is not None:
-                            rec["name"] = defn["name"]
-                        self._put_data(rec)
-                conn.execute("COMMIT")
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
+        with self.transaction():
+            for index, raw in enumerate(records):
+                rid = raw.get("id") if isinstance(raw, dict) else None
+                where = f"record {index} (id {rid})" if rid is not None else f"record {index}"
+                rec = check_record(raw, where)
+                if rec["id"] > DEFINITION_OFFSET:
+                    rec["id"] -= DEFINITION_OFFSET
+                    self._fill_type(rec, where)
+                    if not rec["name"].strip():
+                        raise DbError(f"{where}: a definition needs a name")
+                    check_etcdata(rec["type"], rec["etcdata"], where)
+                    self._put_definition(rec)
+                else:
+                    self._fill_type(rec, where)
+                    self._check_sensor(rec, where)
+                    defn = self._definition_row(rec["id"])
+                    if not rec["name"] and defn is not None:
+                        rec["name"] = defn["name"]
+                    self._put_data(rec)
         return len(records)
 
     # ----------------------------------------------------------------- internals
@@ -437,27 +595,21 @@ class Store:
             raise DbError(f"{where}: field 'sensor' = {sensor} is not a defined sensor "
                           f"(0 or the id of a sensor in the ID table)")
 
-    def _definition_row(self, entity_id: int) -> sqlite3.Row | None:
+    def _definition_row(self, entity_id: int) -> Mapping[str, Any] | None:
         return self._db().execute(
             "SELECT * FROM definitions WHERE id = ?", (entity_id,)).fetchone()
 
     def _put_definition(self, rec: dict[str, Any]) -> None:
-        cols = ", ".join(FIELDS)
-        marks = ", ".join("?" * len(FIELDS))
-        self._db().execute(f"INSERT OR REPLACE INTO definitions ({cols}) VALUES ({marks})",
-                           [rec[k] for k in FIELDS])
+        self._db().execute(_UPSERT_DEFINITION, [rec[k] for k in FIELDS])
 
     def _put_data(self, rec: dict[str, Any]) -> None:
         if not rec["time"]:
             rec["time"] = now_iso()
-        cols = ", ".join(FIELDS)
-        marks = ", ".join("?" * len(FIELDS))
         db = self._db()
-        cur = db.execute(f"INSERT INTO history ({cols}) VALUES ({marks})", [rec[k] for k in FIELDS])
-        db.execute(f"INSERT OR REPLACE INTO current (seq, {cols}) VALUES (?, {marks})",
-                   [cur.lastrowid, *(rec[k] for k in FIELDS)])
+        seq = db.insert_id(_INSERT_HISTORY, [rec[k] for k in FIELDS], "seq")
+        db.execute(_UPSERT_CURRENT, [seq, *(rec[k] for k in FIELDS)])
 
-    def _merged(self, defn: sqlite3.Row) -> dict[str, Any]:
+    def _merged(self, defn: Mapping[str, Any]) -> dict[str, Any]:
         """A definition with the state fields of its latest current row, if any."""
         rec = _to_record(defn)
         row = self._db().execute("SELECT * FROM current WHERE id = ? ORDER BY seq DESC LIMIT 1",
@@ -468,11 +620,24 @@ class Store:
         return rec
 
 
-def _to_record(row: sqlite3.Row) -> dict[str, Any]:
+def _upsert(table: str, cols: tuple[str, ...], key: tuple[str, ...]) -> str:
+    """``INSERT ... ON CONFLICT (key) DO UPDATE`` replacing every other column (both engines)."""
+    updates = ", ".join(f"{c} = excluded.{c}" for c in cols if c not in key)
+    return (f"INSERT INTO {table} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))}) "
+            f"ON CONFLICT ({', '.join(key)}) DO UPDATE SET {updates}")
+
+
+_UPSERT_DEFINITION = _upsert("definitions", FIELDS, ("id",))
+_UPSERT_CURRENT = _upsert("current", ("seq", *FIELDS), ("id", "sensor"))
+_INSERT_HISTORY = (f"INSERT INTO history ({', '.join(FIELDS)}) "
+                   f"VALUES ({', '.join('?' * len(FIELDS))})")
+
+
+def _to_record(row: Mapping[str, Any]) -> dict[str, Any]:
     return {k: row[k] for k in FIELDS}
 
 
-def _inherit(rec: dict[str, Any], defn: sqlite3.Row | None) -> dict[str, Any]:
+def _inherit(rec: dict[str, Any], defn: Mapping[str, Any] | None) -> dict[str, Any]:
     """Fill a current row's empty descriptive strings from its definition."""
     if defn is not None:
         for k in _INHERITED:
