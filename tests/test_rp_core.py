@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import re
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,13 +14,15 @@ import pytest
 
 from tms_db.store import Store
 from tms_rp.commands import RobotPlanning, RpConfig
+from tms_rp.estimate import route_duration
 from tms_rp.goals import GoalError, resolve_move
-from tms_rp.grid_map import GridMap, MapError, Rect, load_room, room_from_data
+from tms_rp.grid_map import Disc, GridMap, MapError, Rect, load_room, room_from_data
 from tms_rp.handover import HANDOVER_OFFSET, MAX_FROM_PERSON, facing_pose, handover_candidates
 from tms_rp.ik import ArmIk, IkError, to_base, to_world
 from tms_rp.interfaces import IC, VICON, RcError, SimError
-from tms_rp.planner import Footprint, PlanError, astar, plan_route, wrap
+from tms_rp.planner import Footprint, PlanError, Waypoint, astar, path_length, plan_route, wrap
 from tms_rp.robots import KXP, PROFILES, SMARTPAL5, UnknownRobot, profile
+from tms_rp.traffic import find_blocker, route_clearance
 from tms_sim.spec import load_scenario, load_world
 
 WS = Path(__file__).resolve().parents[1]
@@ -665,8 +668,8 @@ def test_busy_robot_is_refused_and_robots_run_in_parallel(room):
         busy.message
     assert bot.stops == 0  # a busy robot is not stopped by a refused request
     assert rp.execute(9007, 2002, [7001]).result == 1  # sensing runs alongside
-    # another robot is served while smartpal5_1 is busy
-    other = rp.execute(9001, 2006, [-1, 4.70, 1.20, PI / 2])
+    # another robot is served while smartpal5_1 is busy (out of its way)
+    other = rp.execute(9001, 2006, [-1, 4.70, 0.55, 0.0])
     assert other.result == 1, other.message
     gate.set()
     t.join(10)
@@ -815,3 +818,448 @@ def test_fetch_in_the_simulated_room(room, scenario, prof, person):
         assert rcs[prof.id].stops == 0
     finally:
         sim.w.close()
+
+
+# ===================================================================== estimate (no motion)
+
+
+def test_drive_model_follows_the_controllers_speed_law():
+    drive = SMARTPAL5.drive
+    assert drive.translate_time(0.0) == 0.0 and drive.turn_time(0.0) == 0.0
+    times = [drive.translate_time(d) for d in (0.05, 0.2, 0.5, 1.0, 3.0)]
+    assert times == sorted(times)
+    # far from the ends the base cruises at max_lin; the approach adds a fixed tail
+    assert drive.translate_time(4.0) - drive.translate_time(2.0) == pytest.approx(
+        2.0 / drive.max_lin, rel=1e-3)
+    assert 2.0 < drive.translate_time(1.0) - 1.0 / drive.max_lin < 4.0
+    assert KXP.drive.turn_time(PI) < SMARTPAL5.drive.turn_time(PI)  # KXP turns faster
+
+
+def independent_route(room, db, prof, start, goal, gap=0.10):
+    """The route the planner makes with the other robots (grown by the gap), the person and
+    the wagon where the DB has them, built here from the DB records directly."""
+    shapes = []
+    for other in PROFILES.values():
+        rec = db.current(other.id, VICON)
+        if other.id != prof.id and rec is not None:
+            shapes.append(Rect(rec["x"], rec["y"], rec["ry"], other.length + 2 * gap,
+                               other.width + 2 * gap, other.id, other.name))
+    p = db.current(1001, VICON)
+    shapes.append(Disc(p["x"], p["y"], room.person_radius, 1001))
+    wagon = room.furniture_by_id(6019)
+    shapes.append(wagon)
+    grid = robot_grid(room.grid(0.0, skip=room.movable), prof, shapes)
+    return plan_route(grid, start, goal, Footprint(prof.length, prof.width, prof.margin),
+                      prof.holonomic)
+
+
+def test_estimate_is_the_planners_route_without_moving(room):
+    rp, db, robots, sim = make_rp(room, "default")
+    writes = len(db.writes)
+    est = rp.estimate(2002, [(9001, [7001]), (9002, [7001]), (9003, [1001])])
+    assert est.result == 1, est.message
+    approach = resolve_move([7001], SMARTPAL5, db).pose  # the small table's approach pose
+    route = independent_route(room, db, SMARTPAL5, (5.5, 1.5, PI), approach)
+    move_len = path_length(route)
+    assert est.durations[0] == pytest.approx(route_duration(route, SMARTPAL5))
+    assert est.durations[1] == SMARTPAL5.grasp_time  # already at the approach pose
+    assert est.durations[2] > SMARTPAL5.give_time  # a move in front of the person, then the arm
+    assert est.duration == pytest.approx(sum(est.durations))
+    assert est.path_length > move_len > 0.5
+    # nothing moved, nothing written, nobody commanded
+    assert len(db.writes) == writes and db.current(2002, VICON)["x"] == 5.5
+    assert all(r.calls == [] for r in robots.values()) and sim.calls == []
+    # grasp without a move first: the approach is part of the grasp
+    alone = rp.estimate(2002, [(9002, [7001])])
+    assert alone.result == 1 and alone.path_length == pytest.approx(move_len)
+    assert alone.duration == pytest.approx(est.durations[0] + SMARTPAL5.grasp_time)
+
+
+def test_estimate_the_nearer_robot_costs_less(room):
+    rp, db, _, _ = make_rp(room, "shelf_fetch")
+    sp = rp.estimate(2002, [(9001, [7001])])
+    kxp = rp.estimate(2006, [(9001, [7001])])
+    assert sp.result == 1 and kxp.result == 1, (sp.message, kxp.message)
+    assert sp.path_length < kxp.path_length and sp.duration < kxp.duration
+    # KXP's approach pose of the shelf is where SmartPal V stands: estimated through it
+    assert "through where smartpal5_1 stands now" in kxp.message and sp.message == ""
+    fetch = rp.estimate(2002, [(9001, [7001]), (9002, [7001]), (9003, [1001]),
+                               (9006, [0]), (9007, [7001])])
+    assert fetch.result == 1 and len(fetch.durations) == 5
+    assert fetch.durations[4] == SMARTPAL5.sensing_time and fetch.durations[3] > 1.0
+
+
+@pytest.mark.parametrize("robot,subtasks,match", [
+    (2003, [(9001, [6010])], "unknown robot id 2003"),
+    (2002, [], "no subtasks"),
+    (2002, [(9001, [7001]), (9004, [6010])],
+     "subtask 1 \\(9004 open 6010\\): open \\(9004\\) is not supported by robot smartpal5_1"),
+    (2002, [(9100, [1])], "subtask 0 \\(9100 unknown 1\\): unknown command 9100"),
+    (2002, [(9001, [6099])], "subtask 0 \\(9001 move 6099\\): unknown id 6099"),
+    (2002, [(9001, [-1, 4.15, 1.95, 0.0])],
+     "subtask 0 \\(9001 move -1 4.15 1.95 0\\): cannot reach .* in collision"),
+    (2006, [(9001, [6019])], "no approach pose for robot kxp"),
+    (2002, [(9003, [1001])], "subtask 0 \\(9003 give 1001\\): smartpal5_1 would hold no "
+                             "object to give"),
+    (2002, [(9002, [7001]), (9002, [7002])], "subtask 1 .*would already hold object 7001"),
+    (2002, [(9002, [7001]), (9003, [1001]), (9003, [1001])], "subtask 2 .*hold no object"),
+    (2002, [(9002, [6010])], "9002 grasp: 6010 is not an object id"),
+    (2002, [(9007, [6099])], "subtask 0 \\(9007 sensing 6099\\): unknown id 6099"),
+    (2002, [(9001, [-1, 7.7, 0.5, 0.0])], "subtask 0 .*cannot reach .*boxed in"),  # a corner
+])
+def test_estimate_infeasible_names_the_subtask(room, robot, subtasks, match):
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
+    est = rp.estimate(robot, subtasks)
+    assert est.result == 0 and est.durations == [] and re.search(match, est.message), \
+        est.message
+    assert all(r.calls == [] for r in robots.values())  # an estimate never commands
+
+
+def test_estimate_without_a_vicon_pose(room):
+    rp, db, _, _ = make_rp(room, "shelf_fetch")
+    db.store.close()
+    db.store = Store(":memory:")
+    est = rp.estimate(2006, [(9001, [6010])])
+    assert est.result == 0 and "kxp (2006)" in est.message and "no VICON pose" in est.message
+
+
+def test_estimate_is_cached_and_follows_the_scene(room):
+    rp, db, _, _ = make_rp(room, "shelf_fetch")
+    first = rp.estimate(2006, [(9001, [6003])])
+    assert rp.estimate(2006, [(9001, [6003])]) == first
+    # SmartPal V moves into KXP's way: a new scene, a new (longer) route
+    db.put(2002, VICON, x=5.6, y=1.3, ry=0.0, place=5001)
+    second = rp.estimate(2006, [(9001, [6003])])
+    assert second.result == 1 and second.path_length != first.path_length
+
+
+# ===================================================================== stop
+
+
+class BlockingRobot(FakeRobot):
+    """A FakeRobot whose base motions last until stop() (like RC: the motion then fails)."""
+
+    def __init__(self, *a, late=None, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.moving = threading.Event()
+        self.halt = threading.Event()
+        self.late = late  # an Event: the motion really starts only after it (a late start)
+
+    def move_relative(self, dx, dy, dth):
+        self.calls.append(("move_relative", dx, dy, dth))
+        self.moving.set()
+        if self.late is not None:
+            assert self.late.wait(10)
+            self.halt.clear()  # like RC: a stop before the motion began does not end it
+        if not self.halt.wait(10):
+            raise AssertionError("never stopped")
+        raise RcError("smartpal5_1 base: relative move: stopped by a stop command")
+
+    def stop(self):
+        super().stop()
+        self.halt.set()
+
+
+def test_stop_interrupts_a_running_move_at_once(room):
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
+    shapes = room.shapes()
+    bot = robots[2002] = BlockingRobot(SMARTPAL5, db, shapes)
+    rp._robots[2002].controller = bot
+    box = {}
+    t = threading.Thread(target=lambda: box.setdefault("out", rp.execute(9001, 2002, [6010])))
+    t.start()
+    assert bot.moving.wait(10)
+    out = rp.stop(2002, "cancelled by the user")
+    assert (out.result, out.interrupted) == (1, 1) and "9001 move" in out.message
+    t.join(10)
+    assert box["out"].result == 0 and box["out"].message == "stopped: cancelled by the user"
+    kinds = [c[0] for c in bot.calls]
+    assert kinds[:2] == ["move_relative", "stop"] and set(kinds[2:]) <= {"stop"}  # no motion
+    # the robot takes the next command (the stop applied to the interrupted one only)
+    robots[2002] = FakeRobot(SMARTPAL5, db, shapes)
+    rp._robots[2002].controller = robots[2002]
+    again = rp.execute(9001, 2002, [6010])
+    assert again.result == 1, again.message
+
+
+def test_stop_just_before_an_rc_motion_starts_still_ends_it(room):
+    """The stop reaches RC before the motion it should end has begun there: RP repeats the stop
+    while the command runs, so that motion ends too."""
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
+    late = threading.Event()
+    bot = BlockingRobot(SMARTPAL5, db, room.shapes(), late=late)
+    rp._robots[2002].controller = bot
+    t, box = run_in_thread(rp.execute, 9001, 2002, [6010])
+    assert bot.moving.wait(10)
+    out = rp.stop(2002, "cancelled")
+    late.set()
+    t.join(10)
+    assert out.interrupted == 1 and box["out"].message == "stopped: cancelled"
+    assert bot.stops >= 2
+
+
+def test_stop_idle_unknown_and_failing(room):
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
+    out = rp.stop(2006, "")
+    assert (out.result, out.interrupted) == (1, 0) and "idle" in out.message
+    assert robots[2006].stops == 1  # an idle robot is still told to stand still
+    assert rp.execute(9001, 2006, [-1, 4.70, 0.55, 0.0]).result == 1  # a stop does not linger
+    bad = rp.stop(2003, "x")
+    assert bad.result == 0 and "unknown robot id 2003" in bad.message
+    robots[2006].stop = lambda: (_ for _ in ()).throw(RcError("/kxp/tms_rc_pmove: no answer"))
+    failed = rp.stop(2006, "x")
+    assert failed.result == 0 and "/kxp/tms_rc_pmove: no answer" in failed.message
+
+
+@pytest.mark.parametrize("where", ["settle", "arm"])
+def test_stop_between_motions_ends_the_command(room, where):
+    """A stop that comes while no RC call runs (RP waits for the pose to settle, or between two
+    arm motions) ends the command at the next check: no RC motion after it."""
+    rp, db, robots, _ = make_rp(room, "shelf_fetch")
+    bot = robots[2002]
+    assert rp.execute(9001, 2002, [7001]).result == 1
+    calls = {}
+    if where == "settle":
+        clock = rp.clock
+        real_sleep = clock.sleep
+
+        def sleep(dt):
+            if "at" not in calls and bot.calls:
+                calls["at"] = len(bot.calls)
+                calls["out"] = rp.stop(2002, "deadline passed")
+            real_sleep(dt)
+
+        bot.calls.clear()
+        clock.sleep = sleep
+        out = rp.execute(9001, 2002, [-1, 5.3, 1.4, PI])
+    else:
+        real_arm = bot.arm
+
+        def arm(joints):
+            real_arm(joints)
+            if "at" not in calls and len([c for c in bot.calls if c[0] == "arm"]) == 3:
+                calls["at"] = len(bot.calls)
+                calls["out"] = rp.stop(2002, "cancelled")
+
+        bot.arm = arm
+        out = rp.execute(9002, 2002, [7001])
+    assert calls["out"].interrupted == 1
+    assert out.result == 0 and out.message.startswith("stopped: "), out.message
+    after = [c for c in bot.calls[calls["at"]:] if c[0] != "stop"]
+    assert after == []
+    if where == "arm":
+        assert db.current(7001)["state"] == 1  # not recorded as grasped
+
+
+# ===================================================================== other robots in the way
+
+
+class WallClock:
+    def now(self):
+        return time.monotonic()
+
+    def sleep(self, dt):
+        time.sleep(max(dt, 0.0))
+
+
+class Fleet:
+    """Robots whose DB poses move in wall time, and the smallest gap ever seen between their
+    footprints (an independent check: the sampled rectangles' distance)."""
+
+    def __init__(self, db) -> None:
+        self.db = db
+        self.robots: dict[int, TimedRobot] = {}
+        self.lock = threading.Lock()
+        self.min_gap = math.inf
+
+    def moved(self) -> None:
+        with self.lock:
+            bots = list(self.robots.values())
+            for i, a in enumerate(bots):
+                for b in bots[i + 1:]:
+                    gap = Rect(*a.p, a.prof.length, a.prof.width).distance_to_polygon(
+                        Rect(*b.p, b.prof.length, b.prof.width).polygon())
+                    self.min_gap = min(self.min_gap, gap)
+
+
+class TimedRobot:
+    """A base that moves at a fixed speed in wall time, its pose written to the DB as VICON
+    every few ms; stop() ends the motion at once with an RcError (as RC's motions end)."""
+
+    def __init__(self, prof, fleet: Fleet, pose, lin=1.0, ang=6.0, dt=0.004) -> None:
+        self.prof, self.fleet, self.lin, self.ang, self.dt = prof, fleet, lin, ang, dt
+        self.p = tuple(pose)
+        self.halt = threading.Event()
+        self.stops = 0
+        self.calls: list = []
+        fleet.robots[prof.id] = self
+        self._write()
+
+    def _write(self) -> None:
+        self.fleet.db.put(self.prof.id, VICON, x=self.p[0], y=self.p[1], ry=self.p[2],
+                          place=5001)
+        self.fleet.moved()
+
+    def go(self, x, y, th, wait=True) -> None:
+        self.halt.clear()
+        x0, y0, th0 = self.p
+        d, a = math.dist((x0, y0), (x, y)), wrap(th - th0)
+        n = max(1, int(math.ceil(max(d / self.lin, abs(a) / self.ang) / self.dt)))
+        for k in range(1, n + 1):
+            if self.halt.wait(self.dt):
+                raise RcError(f"{self.prof.name} base: stopped by a stop command")
+            f = k / n
+            self.p = (x0 + (x - x0) * f, y0 + (y - y0) * f, wrap(th0 + a * f))
+            self._write()
+
+    def move_relative(self, dx, dy, dth):
+        self.calls.append("move_relative")
+        x, y, th = self.p
+        c, s = math.cos(th), math.sin(th)
+        self.go(x + c * dx - s * dy, y + s * dx + c * dy, th + dth)
+
+    def turn(self, angle):
+        self.calls.append("turn")
+        self.go(self.p[0], self.p[1], self.p[2] + angle)
+
+    def drive(self, distance):
+        self.calls.append("drive")
+        x, y, th = self.p
+        self.go(x + distance * math.cos(th), y + distance * math.sin(th), th)
+
+    def arm(self, joints):
+        pass
+
+    def gripper(self, open):
+        pass
+
+    def stop(self):
+        self.stops += 1
+        self.halt.set()
+
+
+def traffic_rp(room, poses, speeds=None, **cfg):
+    """A RobotPlanning on wall time over TimedRobots placed at ``poses`` (id -> pose; speeds:
+    id -> m/s); the person out of the way."""
+    db = scenario_db("shelf_fetch")
+    db.put(1001, VICON, x=1.0, y=4.0, z=1.6, ry=0.0, place=5001)
+    fleet = Fleet(db)
+    bots = {rid: TimedRobot(PROFILES[rid], fleet, pose, lin=(speeds or {}).get(rid, 1.0))
+            for rid, pose in poses.items()}
+    logs: list[str] = []
+    plans: list = []
+    config = dict(settle=0.02, settle_step=0.01, watch_period=0.01, yield_wait=3.0,
+                  replan_every=0.05, block_timeout=6.0)
+    config.update(cfg)
+    rp = RobotPlanning(room, db, bots, FakeSim(), WallClock(), shared_ik, RpConfig(**config),
+                       log=logs.append, on_plan=lambda prof, route: plans.append(
+                           (prof.id, list(route))))
+    return rp, db, fleet, bots, logs, plans
+
+
+def run_in_thread(fn, *args):
+    box = {}
+    t = threading.Thread(target=lambda: box.setdefault("out", fn(*args)))
+    t.start()
+    return t, box
+
+
+def wait_moving(bot, timeout=10.0):
+    p0 = bot.p
+    end = time.monotonic() + timeout
+    while math.dist(bot.p[:2], p0[:2]) < 0.05:
+        assert time.monotonic() < end, f"{bot.prof.name} did not start moving"
+        time.sleep(0.002)
+
+
+def test_a_robot_crossing_the_way_makes_it_wait(room):
+    """SmartPal V (the lower id: it waits for the way to clear) drives along y = 1.2 while
+    another robot, not driven by RP, crosses its way ahead: SmartPal V stops before it, waits,
+    and arrives; their footprints never touch."""
+    rp, db, fleet, bots, logs, plans = traffic_rp(
+        room, {2002: (4.9, 1.2, 0.0), 2006: (5.95, 2.3, -PI / 2)}, {2002: 0.5})
+    t, box = run_in_thread(rp.execute, 9001, 2002, [-1, 6.1, 1.2, 0.0])
+    wait_moving(bots[2002])
+    bots[2006].go(5.95, 0.35, -PI / 2)  # across the way ahead at 1 m/s, parked clear of it
+    t.join(20)
+    assert box["out"].result == 1, box["out"].message
+    assert math.dist(bots[2002].p[:2], (6.1, 1.2)) < 0.02
+    assert fleet.min_gap > 0.0, fleet.min_gap
+    assert any("kxp in the way" in m for m in logs), logs
+    assert bots[2002].stops >= 1  # the watch stopped the step under way
+    assert plans and plans[0][0] == 2002 and len(plans) >= 2  # planned, then planned again
+
+
+def test_the_higher_id_replans_around_a_robot_in_its_way(room):
+    """KXP (the higher id) finds SmartPal V parked across its route after it planned: it
+    replans around it at once and arrives."""
+    rp, db, fleet, bots, logs, plans = traffic_rp(
+        room, {2006: (4.8, 1.2, 0.0), 2002: (6.0, 2.9, 0.0)}, {2002: 4.0}, yield_wait=30.0)
+    t, box = run_in_thread(rp.execute, 9001, 2006, [-1, 7.0, 1.2, 0.0])
+    wait_moving(bots[2006])
+    bots[2002].go(6.0, 1.25, PI / 2)  # parks on KXP's straight way
+    t.join(30)
+    assert box["out"].result == 1, box["out"].message
+    assert math.dist(bots[2006].p[:2], (7.0, 1.2)) < 0.02
+    assert fleet.min_gap > 0.0, fleet.min_gap
+    assert any("smartpal5_1 in the way" in m for m in logs), logs
+    assert any("replanned" in m for m in logs)
+    # the last plan goes around SmartPal V's footprint
+    last = plans[-1][1]
+    sp = Rect(*bots[2002].p, SMARTPAL5.length, SMARTPAL5.width)
+    assert route_clearance(last, Footprint(KXP.length, KXP.width), False, sp) > 0.0
+
+
+def test_blocked_for_too_long_gives_up(room):
+    rp, db, fleet, bots, logs, _ = traffic_rp(
+        room, {2006: (4.8, 1.2, 0.0), 2002: (6.3, 2.9, 0.0)}, {2002: 4.0}, block_timeout=1.0)
+    t, box = run_in_thread(rp.execute, 9001, 2006, [-1, 6.2, 1.2, 0.0])
+    wait_moving(bots[2006])
+    bots[2002].go(6.2, 1.25, 0.0)  # parks on KXP's goal
+    t.join(20)
+    out = box["out"]
+    assert out.result == 0 and re.search(r"blocked by smartpal5_1 for \d+ s", out.message), \
+        out.message
+    assert fleet.min_gap > 0.0
+    p = bots[2006].p
+    time.sleep(0.1)
+    assert bots[2006].p == p  # stopped
+
+
+def test_two_robots_in_each_others_way_do_not_deadlock(room):
+    """Both driven by RP on crossing diagonals, reaching the crossing together: both stop, KXP
+    (the higher id) replans around SmartPal V, which waits; both arrive, never touching."""
+    rp, db, fleet, bots, logs, _ = traffic_rp(
+        room, {2002: (4.9, 0.9, 0.0), 2006: (6.1, 0.9, PI)}, block_timeout=15.0)
+    t1, b1 = run_in_thread(rp.execute, 9001, 2002, [-1, 6.1, 2.5, 0.0])
+    t2, b2 = run_in_thread(rp.execute, 9001, 2006, [-1, 4.9, 2.5, PI])
+    t1.join(30)
+    t2.join(30)
+    assert b1["out"].result == 1, b1["out"].message
+    assert b2["out"].result == 1, b2["out"].message
+    assert math.dist(bots[2002].p[:2], (6.1, 2.5)) < 0.02
+    assert math.dist(bots[2006].p[:2], (4.9, 2.5)) < 0.02
+    assert fleet.min_gap > 0.0, fleet.min_gap
+    print(f"\nmin gap {fleet.min_gap:.3f} m; " + "; ".join(m for m in logs if "way" in m))
+
+
+def test_find_blocker_rules():
+    fp = Footprint(SMARTPAL5.length, SMARTPAL5.width, SMARTPAL5.margin)
+    route = [Waypoint(5.0, 1.2, 0.0), Waypoint(6.5, 1.2, 0.0)]
+    across = Rect(6.0, 1.2, PI / 2, 0.5, 0.6, 2006, "kxp")
+    b = find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [across], 0.05, 1.5)
+    assert b is not None and b.name == "kxp" and 0.3 < b.along < 0.6
+    # beyond the lookahead: not yet
+    assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [across], 0.05, 0.3) is None
+    # beside the way, 10 cm off: clear; moving away from a robot right next to it: clear
+    beside = Rect(5.6, 1.2 + 0.3065 + 0.3 + 0.10, 0.0, 0.5, 0.6, 2006, "kxp")
+    assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [beside], 0.05, 1.5) is None
+    behind = Rect(5.0 - 0.2775 - 0.25 - 0.005, 1.2, 0.0, 0.5, 0.6, 2006, "kxp")
+    assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [behind], 0.05, 1.5) is None
+    # planned 4 cm past a robot standing still: tolerated while it stays (half the clearance)
+    tight = Rect(5.6, 1.2 + 0.3065 + 0.3 + 0.04, 0.0, 0.5, 0.6, 2006, "kxp")
+    planned = {2006: route_clearance(route, fp, True, tight)}
+    assert planned[2006] == pytest.approx(0.04, abs=1e-6)
+    assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [tight], 0.05, 1.5) is not None
+    assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [tight], 0.05, 1.5,
+                        planned) is None

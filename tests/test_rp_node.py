@@ -1,12 +1,14 @@
 """rp_cmd end to end on sim time: tms_db_manager (temp db), tms_sim_bridge (fast mode), both
-controllers, the sensing nodes and tms_rp_node; /rp_cmd is called directly, as TS would.
+controllers, the sensing nodes and tms_rp_node; /rp_cmd, /tms_rp/estimate and /tms_rp/stop are
+called directly, as TS would.
 
-One system per class (scenario ``default`` for SmartPal V, ``kxp_fetch`` for KXP); the tests of
-a class run in order on it: move, grasp, give, then the failure cases.
+One system per class (scenario ``shelf_fetch`` for SmartPal V, ``kxp_fetch`` for KXP); the
+tests of a class run in order on it: estimate, move, grasp, give, then the failure cases, stop.
 """
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 
@@ -52,8 +54,10 @@ class System:
         self.lock = threading.Lock()
 
     def start(self) -> System:
+        from nav_msgs.msg import Path
+
         from tms_db.client import DbClient
-        from tms_msg_rp.srv import rp_cmd
+        from tms_msg_rp.srv import rp_cmd, rp_estimate, rp_stop
         from tms_msg_sim.msg import ObjectStates, SimStatus
 
         rospy = self.rospy
@@ -65,13 +69,19 @@ class System:
                 params = dict(params, scenario=self.scenario)
             self.procs[name] = rosrun(pkg, exe, name=name, params=params,
                                       log=self.tmp / f"{name}.log")
-        for srv in ("/rp_cmd", "/tms_db_reader", "/tms_sim/attach",
+        for srv in ("/rp_cmd", "/tms_rp/estimate", "/tms_rp/stop", "/tms_db_reader",
+                    "/tms_sim/attach",
                     "/smartpal5_1/rc_robot_control", "/kxp/tms_rc_pmove", "/kxp/tms_rc_katana"):
             rospy.wait_for_service(srv, timeout=90)
         self.subs = [rospy.Subscriber("/tms_sim/status", SimStatus, self._on_status),
                      rospy.Subscriber("/tms_sim/objects", ObjectStates, self._on_objects)]
         self.db = DbClient(timeout=5.0)
         self.rp = rospy.ServiceProxy("/rp_cmd", rp_cmd)
+        self.estimate_srv = rospy.ServiceProxy("/tms_rp/estimate", rp_estimate)
+        self.stop_srv = rospy.ServiceProxy("/tms_rp/stop", rp_stop)
+        self.plans: dict[str, object] = {}
+        self.subs.extend(rospy.Subscriber(f"/tms_rp/{n}/plan", Path, self._on_plan,
+                                          callback_args=n) for n in ("smartpal5_1", "kxp"))
         wait_for(lambda: self.status is not None and self.objects is not None, 30,
                  what="/tms_sim/status and /tms_sim/objects")
         wait_for(lambda: self.db.current(2002, VICON) and self.db.current(2006, VICON)
@@ -95,10 +105,22 @@ class System:
         with self.lock:
             self.objects = msg
 
+    def _on_plan(self, msg, robot: str) -> None:
+        with self.lock:
+            self.plans[robot] = msg
+
     # ---------------------------------------------------------------- probes
 
     def call(self, command: int, robot: int, args: list[float]):
         return self.rp(command, robot, args)
+
+    def estimate(self, robot: int, subtasks: list[tuple[int, list[float]]]):
+        from tms_msg_rp.msg import Subtask
+
+        return self.estimate_srv(robot, [Subtask(c, a) for c, a in subtasks])
+
+    def stop_robot(self, robot: int, reason: str):
+        return self.stop_srv(robot, reason)
 
     def pose(self, rid: int) -> tuple[float, float, float]:
         rec = self.db.current(rid, VICON)
@@ -196,8 +218,34 @@ class TestSmartPal:
         yield system
         system.stop()
 
+    def test_estimate(self, s):
+        fetch = [(9001, [7001]), (9002, [7001]), (9003, [1001])]
+        start = s.pose(2002)
+        sp = s.estimate(2002, fetch)
+        assert sp.result == 1, sp.message
+        assert len(sp.durations) == 3 and sp.duration == pytest.approx(sum(sp.durations))
+        assert 0.5 < sp.path_length < 3.0
+        kxp = s.estimate(2006, fetch)
+        assert kxp.result == 1 and kxp.duration > sp.duration, kxp.message
+        # bad input: result 0 with what was wrong, and the node keeps serving
+        for robot, subtasks, match in [
+                (2003, fetch, "unknown robot id 2003"),
+                (2002, [], "no subtasks"),
+                (2002, [(9001, [7001]), (9100, [1.0])], "subtask 1 \\(9100 unknown 1\\)"),
+                (2002, [(9001, [math.nan])], "subtask 0 .*not an entity id"),
+                (2002, [(9001, [-1, 1.0])], "subtask 0 .*-1 followed by x, y, th"),
+                (2006, [(9004, [6010])], "open \\(9004\\) is not supported by robot kxp")]:
+            out = s.estimate(robot, subtasks)
+            assert out.result == 0 and re.search(match, out.message), (subtasks, out.message)
+        assert s.estimate(2002, fetch).path_length == pytest.approx(sp.path_length)
+        assert math.dist(s.pose(2002)[:2], start[:2]) < 0.002  # nothing moved
+
     def test_fetch(self, s):
         fetch_and_check(s, 2002, "smartpal5_1", (4.90, 1.65, PI), (6.50, 1.00))
+        plan = s.plans["smartpal5_1"]  # the give's move, the last one planned
+        assert plan.header.frame_id == "world" and len(plan.poses) >= 2
+        end = plan.poses[-1].pose.position
+        assert math.dist((end.x, end.y), s.pose(2002)[:2]) < 0.03
 
     def test_failures(self, s):
         failures_stop_the_robot(s, 2002, "smartpal5_1")
@@ -220,6 +268,27 @@ class TestSmartPal:
         finally:
             t.join(120)
         assert box["move"].result == 1, box["move"].message
+
+    def test_stop(self, s):
+        idle = s.stop_robot(2002, "nothing to stop")
+        assert (idle.result, idle.interrupted) == (1, 0), idle.message
+        unknown = s.stop_robot(2003, "x")
+        assert unknown.result == 0 and "unknown robot id 2003" in unknown.message
+        box = {}
+        start = s.pose(2002)
+        t = threading.Thread(target=lambda: box.setdefault("move", s.call(9001, 2002, [6011])))
+        t.start()
+        try:
+            wait_for(lambda: math.dist(s.pose(2002)[:2], start[:2]) > 0.10 or not t.is_alive(),
+                     60, what="smartpal5_1 moving")
+            out = s.stop_robot(2002, "cancelled by the test")
+            assert (out.result, out.interrupted) == (1, 1), out.message
+        finally:
+            t.join(60)
+        assert box["move"].result == 0 and box["move"].message == \
+            "stopped: cancelled by the test"
+        s.assert_stopped(2002)
+        assert s.call(9001, 2002, [6010]).result == 1  # back to the shelf: it still serves
 
     def test_rc_error(self, s):
         stop_process(s.procs.pop("kxp_controller"))

@@ -13,5 +13,6 @@
   <depend>tms_msg_rp</depend>
   <depend>tms_msg_rc</depend>
   <depend>tms_msg_sim</depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>tms_db</exec_depend>
 </package>

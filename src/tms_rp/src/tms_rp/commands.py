@@ -7,6 +7,15 @@ file's static map; it acts only through a :class:`~tms_rp.interfaces.Controller`
 the simulator's attach/detach. Every failure is an :class:`Outcome` with result 0 and a message
 naming what failed, and the robot is stopped. Commands for different robots may run at the same
 time (one lock per robot); a second command for a busy robot is refused at once.
+
+Besides: :meth:`RobotPlanning.stop` interrupts a robot's running command at once (a per-robot
+stop flag every motion checks, and an RC stop right away); :meth:`RobotPlanning.estimate` says
+what a list of subtasks would cost a robot without moving it (:mod:`tms_rp.estimate`). While a
+robot follows a route, a watcher checks the way ahead against the other robots' current poses
+(:mod:`tms_rp.traffic`): when one is in the way the robot stops, waits or replans, and gives up
+after ``block_timeout``. Deadlock rule: of two robots in each other's way the one with the
+higher id yields (replans around the other at once); the lower id waits ``yield_wait`` for the
+way to clear before it replans too.
 """
 from __future__ import annotations
 
@@ -19,8 +28,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from tms_db.store import DbError
+from tms_rp.estimate import Estimate, Estimator
 from tms_rp.goals import Goal, GoalError, entity_id, label, object_furniture, resolve_move
-from tms_rp.grid_map import Disc, GridMap, MapError, Rect, Room
+from tms_rp.grid_map import Disc, GridMap, MapError, Rect, Room, Shape
 from tms_rp.handover import handover_candidates
 from tms_rp.ik import ArmIk, IkError, IkSolution, to_base, to_world
 from tms_rp.interfaces import (
@@ -28,7 +38,9 @@ from tms_rp.interfaces import (
     Clock,
     Controller,
     Db,
+    DbPoses,
     DbUnavailableError,
+    Poses,
     RcError,
     Record,
     Sim,
@@ -47,12 +59,41 @@ from tms_rp.robots import (
     UnknownRobot,
     profile,
 )
+from tms_rp.traffic import Blocker, find_blocker, route_clearance
 
-__all__ = ["Outcome", "RobotPlanning", "RpConfig", "RpError"]
+__all__ = ["Outcome", "RobotPlanning", "RpConfig", "RpError", "StopOutcome"]
+
+Route = list[Waypoint]
+PlanHook = Callable[[RobotProfile, Sequence[Waypoint]], None]
 
 
 class RpError(RuntimeError):
     """A subtask failed; the message says why."""
+
+
+class Stopped(Exception):
+    """The robot's command was interrupted by a stop request (not an error of the command)."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The things that move, at one moment: the other robots' footprints (as they are) and the
+    rest (people, movable furniture, robots RP does not drive)."""
+
+    robots: tuple[Rect, ...]
+    others: tuple[Shape, ...]
+
+
+class RobotsInTheWay(PlanError):
+    """No path now, but there would be one without the other robots where they stand."""
+
+    def __init__(self, message: str, robots: list[Rect]) -> None:
+        super().__init__(message)
+        self.robots = robots
+
+    @property
+    def names(self) -> str:
+        return ", ".join(r.name or str(r.id) for r in self.robots) or "another robot"
 
 
 @dataclass(frozen=True)
@@ -62,6 +103,15 @@ class Outcome:
     result: int  # 1 ok, 0 failed
     val: list[float] = field(default_factory=list)
     message: str = ""
+
+
+@dataclass(frozen=True)
+class StopOutcome:
+    """What rp_stop answers."""
+
+    result: int  # 1 stopped (or was idle), 0 failed
+    message: str
+    interrupted: int  # 1 if a running command was interrupted
 
 
 @dataclass
@@ -83,6 +133,15 @@ class RpConfig:
     random_radius: tuple[float, float] = (0.3, 0.6)  # random_move distance range
     random_tries: int = 60
     seed: int = 0
+    # other robots on the way (tms_rp.traffic); times in s of the robots' clock
+    watch: bool = True  # check the way ahead while a route step runs
+    watch_period: float = 0.05  # between two checks
+    lookahead: float = 1.0  # m of the route ahead that are checked
+    block_margin: float = 0.05  # m: a robot nearer than this to the way ahead blocks it
+    robot_gap: float = 0.10  # m kept from other robots when planning (if there is room)
+    yield_wait: float = 2.0  # the robot with the lower id waits this long for the way to clear
+    replan_every: float = 0.5  # while no way around the robots in the way exists
+    block_timeout: float = 30.0  # blocked this long: the move fails
 
 
 @dataclass
@@ -96,6 +155,37 @@ class _Robot:
     ik: ArmIk | None = None
     held: int | None = None  # object id held, as far as RP knows
     rng: random.Random = field(default_factory=random.Random)
+    # stop requests: set by stop() while a command runs, cleared when the next one starts
+    state: threading.Lock = field(default_factory=threading.Lock)
+    stop_event: threading.Event = field(default_factory=threading.Event)
+    stop_reason: str = ""
+
+    def check_stop(self) -> None:
+        """Raise Stopped if a stop request interrupted the running command."""
+        if self.stop_event.is_set():
+            raise Stopped(self.stop_reason)
+
+
+class _Guarded:
+    """A robot's controller as its running command uses it: each call first checks the stop
+    flag, and a call that a stop request interrupted ends the command as stopped."""
+
+    def __init__(self, robot: _Robot) -> None:
+        self._robot = robot
+
+    def __getattr__(self, name: str) -> Callable[..., None]:
+        robot = self._robot
+        fn = getattr(robot.controller, name)
+
+        def call(*args: object) -> None:
+            robot.check_stop()
+            try:
+                fn(*args)
+            except RcError:
+                robot.check_stop()  # the RC motion ended because of the stop request
+                raise
+
+        return call
 
 
 class RobotPlanning:
@@ -104,18 +194,27 @@ class RobotPlanning:
     def __init__(self, room: Room, db: Db, controllers: Mapping[int, Controller], sim: Sim,
                  clock: Clock, ik_factory: Callable[[RobotProfile], ArmIk] | None = None,
                  config: RpConfig | None = None, profiles: Mapping[int, RobotProfile] | None = None,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, poses: Poses | None = None,
+                 on_plan: PlanHook | None = None) -> None:
+        """``poses``: the robots' freshest poses for the traffic watch (default: the DB's VICON
+        records); ``on_plan(profile, route)`` is called whenever a move is planned or replanned."""
         self.room, self.db, self.sim, self.clock = room, db, sim, clock
         self.config = config or RpConfig()
         self.ik_factory = ik_factory
         self.log = log or (lambda msg: None)
+        self.poses: Poses = poses or DbPoses(db)
+        self.on_plan = on_plan
         self._profiles = dict(profiles or PROFILES)
         self._robots: dict[int, _Robot] = {}
         self._init_lock = threading.Lock()
         self._base: GridMap | None = None
+        self._grids: dict[tuple, GridMap] = {}  # per robot and obstacles (a few recent ones)
+        self._routes: dict[tuple, Route | PlanError] = {}  # per grid, start and goal
+        self._grid_lock = threading.Lock()
         for rid, prof in self._profiles.items():
             rng = random.Random(self.config.seed * 100003 + rid)
             self._robots[rid] = _Robot(prof, controllers.get(rid), rng=rng)
+        self.estimator = Estimator(self)
 
     # ----------------------------------------------------------------- entry point
 
@@ -151,13 +250,73 @@ class RobotPlanning:
             return Outcome(0, [], f"{what}: robot busy: {prof.name} ({prof.id}) is executing "
                                   f"{robot.busy_with}")
         try:
-            robot.busy_with = f"{command} {name}"
+            with robot.state:
+                robot.stop_event.clear()  # a stop before this command does not end it
+                robot.busy_with = f"{command} {name}"
             handler = {MOVE: self._move_cmd, GRASP: self._grasp_cmd, GIVE: self._give_cmd,
                        RANDOM_MOVE: self._random_move_cmd}[command]
             return self._guard(robot, name, lambda: handler(robot, args))
         finally:
-            robot.busy_with = ""
+            with robot.state:
+                robot.busy_with = ""
             robot.lock.release()
+
+    def stop(self, robot_id: int, reason: str = "") -> StopOutcome:
+        """Stop ``robot_id`` now: its running command (if any) ends with result 0 "stopped:
+        <reason>", and its controller is told to stand still right away, from this thread (not
+        when the command's loop notices). Never raises."""
+        try:
+            prof = self._profiles[robot_id] if robot_id in self._profiles else profile(robot_id)
+        except UnknownRobot as exc:
+            return StopOutcome(0, f"stop: {exc}", 0)
+        robot = self._robots.get(prof.id)
+        if robot is None or robot.controller is None:
+            return StopOutcome(0, f"stop: no controller for robot {prof.name} ({prof.id})", 0)
+        why = reason.strip() or "stop requested"
+        with robot.state:
+            running = robot.busy_with
+            if running:
+                robot.stop_reason = why
+                robot.stop_event.set()
+        try:
+            robot.controller.stop()
+        except Exception as exc:  # the command still ends at its next check of the flag
+            self.log(f"stop {prof.name}: the controller did not stop: {exc}")
+            return StopOutcome(0, f"stop {prof.name}: the controller did not stop: {exc}",
+                               int(bool(running)))
+        self.log(f"stop {prof.name}: {why}" + (f" (interrupted {running})" if running else
+                                               " (was idle)"))
+        if running:
+            # an RC motion the command started just before the flag was set would not have
+            # been running for the stop above: stop again until the command has ended
+            threading.Thread(target=self._stop_until_ended, args=(robot,), daemon=True,
+                             name=f"stop {prof.name}").start()
+            return StopOutcome(1, f"{prof.name} stopped, interrupted {running}", 1)
+        return StopOutcome(1, f"{prof.name} stopped (it was idle)", 0)
+
+    def _stop_until_ended(self, robot: _Robot, period: float = 0.05, bound: float = 5.0) -> None:
+        """Repeat the RC stop every ``period`` (wall s) while the stopped command still runs
+        (bounded); a new command clears the flag and ends this."""
+        end = time.monotonic() + bound
+        while time.monotonic() < end:
+            time.sleep(period)
+            with robot.state:
+                if not (robot.busy_with and robot.stop_event.is_set()):
+                    return
+            try:
+                robot.controller.stop()  # type: ignore[union-attr]
+            except Exception as exc:  # logged; the first stop's answer was the result
+                self.log(f"stop {robot.profile.name}: repeated stop failed: {exc}")
+
+    def estimate(self, robot_id: int, subtasks: Sequence[tuple[int, Sequence[float]]]
+                 ) -> Estimate:
+        """What ``subtasks`` (command, args) in order would cost ``robot_id`` from its current
+        pose, without moving anything (:class:`tms_rp.estimate.Estimator`). Never raises."""
+        return self.estimator.estimate(robot_id, subtasks)
+
+    def _ctl(self, robot: _Robot) -> Controller:
+        """The robot's controller, checking its stop flag on every call."""
+        return _Guarded(robot)  # type: ignore[return-value]
 
     def _refuse(self, robot: _Robot, message: str) -> Outcome:
         """A request refused before it started: stop the robot unless it is busy with another
@@ -178,6 +337,11 @@ class RobotPlanning:
         wall0, sim0 = time.monotonic(), self._now()
         try:
             val = body()
+        except Stopped as exc:
+            # the stop request already told the controller to stand still
+            message = f"stopped: {exc}"
+            self.log(f"{name} {robot.profile.name}: {message}")
+            return Outcome(0, [], message)
         except (GoalError, PlanError, IkError, RcError, SimError, RpError, MapError, DbError,
                 DbUnavailableError, ValueError) as exc:
             message = f"{name} {robot.profile.name}: {exc}"
@@ -188,6 +352,10 @@ class RobotPlanning:
             self.log(f"{name} {robot.profile.name}: ok in {self._now() - sim0:.2f} s sim, "
                      f"{time.monotonic() - wall0:.2f} s wall")
             return Outcome(1, val, "")
+        if stop and robot.stop_event.is_set():  # failed because a stop request cut it short
+            message = f"stopped: {robot.stop_reason}"
+            self.log(f"{name} {robot.profile.name}: {message}")
+            return Outcome(0, [], message)
         if stop and robot.controller is not None:
             try:
                 robot.controller.stop()
@@ -214,11 +382,11 @@ class RobotPlanning:
     def _settled_pose(self, robot: _Robot) -> tuple[float, float, float]:
         """The DB pose once it stands still (the sensing node writes at ~10 Hz)."""
         cfg = self.config
-        self.clock.sleep(cfg.settle)
+        self._sleep(robot, cfg.settle)
         last = self.robot_pose(robot)
         waited = cfg.settle
         while waited < cfg.settle_timeout:
-            self.clock.sleep(cfg.settle_step)
+            self._sleep(robot, cfg.settle_step)
             waited += cfg.settle_step
             pose = self.robot_pose(robot)
             if math.dist(pose[:2], last[:2]) < 0.001 and abs(wrap(pose[2] - last[2])) < 0.002:
@@ -226,27 +394,46 @@ class RobotPlanning:
             last = pose
         return last
 
-    def _obstacles(self, robot: _Robot) -> list[Rect | Disc]:
-        """Things that move, where the DB says they are: other robots, people, movable furniture."""
-        shapes: list[Rect | Disc] = []
-        for rec in self._safe_by_type("robot"):
-            rid = int(rec["id"])
+    def _sleep(self, robot: _Robot, seconds: float) -> None:
+        """Wait on the robots' clock; Stopped as soon as a stop request comes (checked at least
+        every watch period)."""
+        step = max(self.config.watch_period, 1e-3)
+        left = seconds
+        while left > 1e-9:
+            robot.check_stop()
+            self.clock.sleep(min(step, left))
+            left -= step
+        robot.check_stop()
+
+    def other_robots(self, robot: _Robot, gap: float = 0.0) -> list[Rect]:
+        """The footprints (grown by ``gap`` on each side) of the other robots RP knows, where
+        they are now (the freshest poses: VICON)."""
+        out = []
+        for rid, other in self._profiles.items():
             if rid == robot.profile.id:
                 continue
-            pose = self.db.current(rid, VICON)
-            if pose is None:
+            pose = self.poses.pose(rid)
+            if pose is not None:
+                out.append(Rect(pose[0], pose[1], pose[2], other.length + 2 * gap,
+                                other.width + 2 * gap, rid, other.name))
+        return out
+
+    def scene(self, robot: _Robot) -> Scene:
+        """Things that move, where they are now (robots: the freshest poses; the rest: the
+        DB): the other robots' footprints, people, movable furniture."""
+        others: list[Shape] = []
+        for rec in self._safe_by_type("robot"):
+            rid = int(rec["id"])
+            if rid == robot.profile.id or rid in self._profiles:
                 continue
-            other = self._profiles.get(rid)
-            if other is not None:
-                shapes.append(Rect(pose["x"], pose["y"], pose["ry"], other.length, other.width,
-                                   rid, other.name))
-            else:
-                shapes.append(Disc(pose["x"], pose["y"], 0.4, rid, str(rec.get("name", ""))))
+            pose = self.db.current(rid, VICON)  # a robot RP does not drive: a disc
+            if pose is not None:
+                others.append(Disc(pose["x"], pose["y"], 0.4, rid, str(rec.get("name", ""))))
         for rec in self._safe_by_type("person"):
             pid = int(rec["id"])
             pose = self.db.current(pid, VICON) or self.db.current(pid)
             if pose is not None:
-                shapes.append(Disc(pose["x"], pose["y"], self.room.person_radius, pid,
+                others.append(Disc(pose["x"], pose["y"], self.room.person_radius, pid,
                                    str(rec.get("name", ""))))
         for fid in sorted(self.room.movable):
             f = self.room.furniture_by_id(fid)
@@ -254,10 +441,20 @@ class RobotPlanning:
             if f is None:
                 continue
             if pose is None:
-                shapes.append(f)
+                others.append(f)
             else:
-                shapes.append(Rect(pose["x"], pose["y"], pose["ry"], f.sx, f.sy, fid, f.name))
-        return shapes
+                others.append(Rect(pose["x"], pose["y"], pose["ry"], f.sx, f.sy, fid, f.name))
+        return Scene(tuple(self.other_robots(robot)), tuple(others))
+
+    def _obstacles(self, robot: _Robot, gap: float = 0.0, robots: bool = True,
+                   scene: Scene | None = None) -> list[Shape]:
+        """The scene's shapes: other robots grown by ``gap`` (no robots if not ``robots``)."""
+        sc = scene or self.scene(robot)
+        if not robots:
+            return [o for o in sc.others if not 2000 <= o.id < 3000]
+        grown = [Rect(r.cx, r.cy, r.yaw, r.sx + 2 * gap, r.sy + 2 * gap, r.id, r.name)
+                 for r in sc.robots]
+        return [*grown, *sc.others]
 
     def _safe_by_type(self, type: str) -> list[Record]:
         try:
@@ -268,12 +465,55 @@ class RobotPlanning:
     def footprint(self, robot: _Robot) -> Footprint:
         return Footprint(robot.profile.length, robot.profile.width, robot.profile.margin)
 
-    def grid_for(self, robot: _Robot) -> GridMap:
-        """The room map as this robot sees it, with today's moving obstacles from the DB."""
+    def grid_for(self, robot: _Robot, gap: float | None = None, robots: bool = True,
+                 scene: Scene | None = None) -> GridMap:
+        """The room map as this robot sees it, with the moving obstacles where they are now
+        (``scene``, default: read now; other robots grown by ``gap``, default ``robot_gap``;
+        none if not ``robots``). Grids are cached per robot and obstacle set, and so are the
+        routes planned on them: estimates for every robot stay cheap."""
         with self._init_lock:
             if self._base is None:
                 self._base = self.room.grid(0.0, skip=self.room.movable)
-        return self.footprint(robot).grid(self._base.with_shapes(self._obstacles(robot)))
+        gap = self.config.robot_gap if gap is None else gap
+        shapes = self._obstacles(robot, gap, robots, scene)
+        key = (robot.profile.id, tuple(shapes))
+        with self._grid_lock:
+            grid = self._grids.get(key)
+            if grid is not None:
+                self._grids[key] = self._grids.pop(key)  # most recently used last
+                return grid
+        grid = self.footprint(robot).grid(self._base.with_shapes(shapes))
+        grid.cache_key = key  # type: ignore[attr-defined]  # names its routes in the cache
+        with self._grid_lock:
+            self._grids[key] = grid
+            while len(self._grids) > 4 * len(self._robots):
+                self._grids.pop(next(iter(self._grids)))
+        return grid
+
+    def plan_on(self, grid: GridMap, robot: _Robot, start: tuple[float, float, float],
+                goal: tuple[float, float, float]) -> Route:
+        """plan_route for this robot on a grid of :meth:`grid_for`, cached (PlanError too)."""
+        fp, holonomic = self.footprint(robot), robot.profile.holonomic
+        gkey = getattr(grid, "cache_key", None)
+        if gkey is None:
+            return plan_route(grid, start, goal, fp, holonomic)
+        key = (gkey, tuple(round(v, 4) for v in start), tuple(round(v, 4) for v in goal))
+        with self._grid_lock:
+            hit = self._routes.pop(key, None)
+            if hit is not None:
+                self._routes[key] = hit
+        if hit is None:
+            try:
+                hit = plan_route(grid, start, goal, fp, holonomic)
+            except PlanError as exc:
+                hit = exc
+            with self._grid_lock:
+                self._routes[key] = hit
+                while len(self._routes) > 64:
+                    self._routes.pop(next(iter(self._routes)))
+        if isinstance(hit, PlanError):
+            raise PlanError(str(hit))
+        return list(hit)
 
     def _ik(self, robot: _Robot) -> ArmIk:
         with self._init_lock:
@@ -302,29 +542,173 @@ class RobotPlanning:
         goal = resolve_move(args, robot.profile, self.db, self.stand_free(robot, grid))
         return list(self.move_to(robot, goal, grid))
 
+    def route_for(self, robot: _Robot, start: tuple[float, float, float],
+                  goal: tuple[float, float, float], through_robots: bool = False,
+                  scene: Scene | None = None) -> tuple[Route, GridMap, list[Rect]]:
+        """A route from ``start`` to ``goal`` around everything where it is now, keeping
+        ``robot_gap`` from the other robots if there is room (else only the margin): (route,
+        the grid it was planned on, []). If only the other robots stand in the way:
+        RobotsInTheWay, or with ``through_robots`` the route ignoring them and the robots it
+        passes through. PlanError if there is no way even without them."""
+        fp, holonomic = self.footprint(robot), robot.profile.holonomic
+        scene = scene or self.scene(robot)
+        first: PlanError | None = None
+        for gap in dict.fromkeys((self.config.robot_gap, 0.0)):
+            grid = self.grid_for(robot, gap, scene=scene)
+            try:
+                return self.plan_on(grid, robot, start, goal), grid, []
+            except PlanError as exc:
+                first = first or exc
+        free = self.grid_for(robot, robots=False, scene=scene)
+        route = self.plan_on(free, robot, start, goal)  # PlanError: the room is the cause
+        others = list(scene.robots)
+        robots = [o for o in others if route_clearance(route, fp, holonomic, o) < fp.margin]
+        robots = robots or others
+        if through_robots:
+            return route, free, robots
+        raise RobotsInTheWay(str(first), robots)
+
+    def _plan(self, robot: _Robot, start: tuple[float, float, float], goal: Goal,
+              since: float | None = None) -> tuple[Route, GridMap, dict[int, float]]:
+        """:meth:`route_for`, waiting (bounded by ``block_timeout`` from ``since``) while only
+        other robots make the goal unreachable; publishes the route. Also returns the route's
+        clearance to each other robot (what the traffic watch tolerates)."""
+        cfg = self.config
+        t0 = self._now() if since is None else since
+        while True:
+            try:
+                route, grid, _ = self.route_for(robot, start, goal.pose)
+                break
+            except RobotsInTheWay as exc:
+                waited = self._now() - t0
+                if waited >= cfg.block_timeout:
+                    raise RpError(f"blocked by {exc.names} for {waited:.0f} s: the {goal.what} "
+                                  f"cannot be reached while it stands there ({exc})") from None
+                self._sleep(robot, cfg.replan_every)
+                start = self.robot_pose(robot)
+            except PlanError as exc:
+                raise RpError(f"cannot reach the goal, the {goal.what}: {exc}") from None
+        fp = self.footprint(robot)
+        planned = {o.id: route_clearance(route, fp, robot.profile.holonomic, o)
+                   for o in self.other_robots(robot)}
+        if self.on_plan is not None:
+            try:
+                self.on_plan(robot.profile, route)
+            except Exception as exc:  # showing the plan must not break the move
+                self.log(f"move {robot.profile.name}: plan not published: {exc}")
+        return route, grid, planned
+
     def move_to(self, robot: _Robot, goal: Goal,
                 grid: GridMap | None = None) -> tuple[float, float, float]:
-        """Plan on the grid from the DB pose to ``goal``, follow the route through RC, then
-        correct on the DB pose until within the tolerances. Returns the final DB pose."""
+        """Plan from the DB pose to ``goal`` around everything where it is now, follow the
+        route through RC while watching the way ahead (other robots in it: stop, wait or
+        replan, see the module doc), then correct on the DB pose until within the tolerances.
+        Returns the final DB pose. (``grid``: unused, the route is planned on a fresh one.)"""
         prof = robot.profile
-        grid = grid or self.grid_for(robot)
         start = self._settled_pose(robot)
-        try:
-            route = plan_route(grid, start, goal.pose, self.footprint(robot), prof.holonomic)
-        except PlanError as exc:
-            raise RpError(f"cannot reach the goal, the {goal.what}: {exc}") from None
+        route, grid, planned = self._plan(robot, start, goal)
         self.log(f"move {prof.name}: to the {goal.what} ({goal.x:.3f}, {goal.y:.3f}, "
                  f"{goal.yaw:.3f}) in {len(route) - 1} step(s), {path_length(route):.2f} m")
-        pose = start
-        for wp in route[1:]:
-            self._step(robot, pose, wp)
-            pose = self._settled_pose(robot)
+        pose, i = start, 1
+        since: float | None = None  # when the robot got blocked (None: it is not)
+        while i < len(route):
+            blocker = self._blocker(robot, route, i, planned, pose)
+            if blocker is None:
+                blocker = self._watched_step(robot, pose, route, i, planned)
+                pose = self._settled_pose(robot)
+                if blocker is None:
+                    i, since = i + 1, None
+                    continue
+            since = self._now() if since is None else since
+            self.log(f"move {prof.name}: {blocker.name} in the way, {blocker.distance:.2f} m "
+                     f"from the path {blocker.along:.2f} m ahead")
+            route, grid, planned = self._unblock(robot, goal, blocker, since, route, i, planned)
+            pose, i = route[0].pose, 1
+            self.log(f"move {prof.name}: replanned from ({pose[0]:.3f}, {pose[1]:.3f}) in "
+                     f"{len(route) - 1} step(s), {path_length(route):.2f} m")
         return self._final_approach(robot, goal, pose, grid)
+
+    def _blocker(self, robot: _Robot, route: Route, index: int, planned: dict[int, float],
+                 pose: tuple[float, float, float] | None = None) -> Blocker | None:
+        """The robot in the way of ``route[index:]`` from where the robot is now, or None."""
+        here = self.poses.pose(robot.profile.id) or pose
+        if here is None:
+            return None
+        cfg = self.config
+        return find_blocker(here, route, index, self.footprint(robot), robot.profile.holonomic,
+                            self.other_robots(robot), cfg.block_margin, cfg.lookahead, planned)
+
+    def _watched_step(self, robot: _Robot, pose: tuple[float, float, float], route: Route,
+                      index: int, planned: dict[int, float]) -> Blocker | None:
+        """Route step ``index`` through RC while a watcher checks the way ahead every
+        ``watch_period``; a robot getting in the way stops the step: then it is returned."""
+        cfg = self.config
+        if not cfg.watch or not self.other_robots(robot):
+            self._step(robot, pose, route[index])
+            return None
+        done = threading.Event()
+        found: list[Blocker] = []
+
+        def watch() -> None:
+            while not done.is_set():
+                try:
+                    blocker = self._blocker(robot, route, index, planned)
+                except Exception as exc:  # a watch that cannot see does not stop the robot
+                    self.log(f"move {robot.profile.name}: traffic watch: {exc}")
+                    blocker = None
+                if blocker is not None:
+                    found.append(blocker)
+                    try:  # again every period until the step has ended
+                        robot.controller.stop()  # type: ignore[union-attr]
+                    except Exception as exc:
+                        self.log(f"move {robot.profile.name}: stop for {blocker.name}: {exc}")
+                try:
+                    self.clock.sleep(cfg.watch_period)
+                except RuntimeError:
+                    return  # the clock is dead: the step itself will fail
+                done.wait(0.002)  # a fake clock's sleep does not block
+
+        watcher = threading.Thread(target=watch, name=f"watch {robot.profile.name}",
+                                   daemon=True)
+        watcher.start()
+        try:
+            self._step(robot, pose, route[index])
+        except RcError:
+            if not found:
+                raise
+        finally:
+            done.set()
+            watcher.join(5.0)
+        return found[0] if found else None
+
+    def _unblock(self, robot: _Robot, goal: Goal, blocker: Blocker, since: float, route: Route,
+                 index: int, planned: dict[int, float]
+                 ) -> tuple[Route, GridMap, dict[int, float]]:
+        """The robot stands, ``blocker`` in its way since ``since``: a new route once there is
+        a clear one. The lower id waits up to ``yield_wait`` for the way to clear; the higher
+        id replans around at once; after ``block_timeout`` RpError "blocked by <name>"."""
+        cfg = self.config
+        yields = robot.profile.id > blocker.id
+        while not yields and self._now() - since < cfg.yield_wait:
+            self._sleep(robot, cfg.watch_period)
+            ahead = self._blocker(robot, route, index, planned)
+            if ahead is None:
+                break  # the other robot made way
+            blocker = ahead
+        while True:
+            waited = self._now() - since
+            if waited >= cfg.block_timeout:
+                raise RpError(f"blocked by {blocker.name} for {waited:.0f} s")
+            new, grid, new_planned = self._plan(robot, self.robot_pose(robot), goal, since)
+            ahead = self._blocker(robot, new, 1, new_planned, new[0].pose)
+            if ahead is None:
+                return new, grid, new_planned
+            blocker = ahead
+            self._sleep(robot, cfg.replan_every)
 
     def _step(self, robot: _Robot, pose: tuple[float, float, float], wp: Waypoint) -> None:
         """One route step from ``pose`` (the DB pose): a translation or a turn in place."""
-        ctl = robot.controller
-        assert ctl is not None
+        ctl = self._ctl(robot)
         ex, ey = wp.x - pose[0], wp.y - pose[1]
         dth = wrap(wp.yaw - pose[2])
         if robot.profile.holonomic:
@@ -353,8 +737,7 @@ class RobotPlanning:
     def _final_approach(self, robot: _Robot, goal: Goal, pose: tuple[float, float, float],
                         grid: GridMap) -> tuple[float, float, float]:
         cfg = self.config
-        ctl = robot.controller
-        assert ctl is not None
+        ctl = self._ctl(robot)
         fp = self.footprint(robot)
         for attempt in range(cfg.max_corrections + 1):
             ex, ey = goal.x - pose[0], goal.y - pose[1]
@@ -401,8 +784,7 @@ class RobotPlanning:
 
     def _backoff(self, robot: _Robot, pose: tuple[float, float, float], grid: GridMap) -> None:
         """Drive straight back (if that is free) so a lateral error becomes a small angle."""
-        ctl = robot.controller
-        assert ctl is not None
+        ctl = self._ctl(robot)
         prof = robot.profile
         back = self.config.backoff
         bx, by = pose[0] - back * math.cos(pose[2]), pose[1] - back * math.sin(pose[2])
@@ -527,8 +909,7 @@ class RobotPlanning:
     def _grasp_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
         cfg = self.config
         prof = robot.profile
-        ctl = robot.controller
-        assert ctl is not None
+        ctl = self._ctl(robot)
         oid = self._one_id(args, "9002 grasp", 7, "an object")
         if robot.held is not None:
             raise RpError(f"already holding object {robot.held}")
@@ -598,8 +979,7 @@ class RobotPlanning:
 
     def _give_cmd(self, robot: _Robot, args: list[float]) -> list[float]:
         prof = robot.profile
-        ctl = robot.controller
-        assert ctl is not None
+        ctl = self._ctl(robot)
         uid = self._one_id(args, "9003 give", 1, "a person")
         pdefn = self.db.definition(uid)
         if pdefn is None:
@@ -650,8 +1030,12 @@ class RobotPlanning:
     # ----------------------------------------------------------------- teardown
 
     def preload(self) -> list[str]:
-        """Load every robot's IK now (not during its first grasp); the problems, if any."""
+        """Load every robot's IK and build the room grid now (not during the first grasp or
+        estimate); the problems, if any."""
         problems = []
+        with self._init_lock:
+            if self._base is None:
+                self._base = self.room.grid(0.0, skip=self.room.movable)
         for robot in self._robots.values():
             try:
                 self._ik(robot)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -132,6 +133,14 @@ class Rect:
         """Radius of the circle around the centre that holds the rectangle."""
         return math.hypot(self.sx / 2.0, self.sy / 2.0)
 
+    @cached_property
+    def box(self) -> tuple[float, float, float, float]:
+        """Axis-aligned bounds (x0, y0, x1, y1)."""
+        c, s = abs(math.cos(self.yaw)), abs(math.sin(self.yaw))
+        hx = c * self.sx / 2.0 + s * self.sy / 2.0
+        hy = s * self.sx / 2.0 + c * self.sy / 2.0
+        return (self.cx - hx, self.cy - hy, self.cx + hx, self.cy + hy)
+
     def polygon(self) -> Poly:
         return rect_polygon(self.cx, self.cy, self.yaw, self.sx, self.sy)
 
@@ -155,6 +164,11 @@ class Disc:
 
     def extent(self) -> float:
         return self.r
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        """Axis-aligned bounds (x0, y0, x1, y1)."""
+        return (self.cx - self.r, self.cy - self.r, self.cx + self.r, self.cy + self.r)
 
     def distance_to_polygon(self, poly: Poly) -> float:
         return max(0.0, point_polygon_distance(poly, (self.cx, self.cy)) - self.r)
@@ -309,10 +323,10 @@ class GridMap:
         """Whether a convex polygon keeps more than ``margin`` from every shape."""
         xs = [p[0] for p in poly]
         ys = [p[1] for p in poly]
-        cx, cy = (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2
-        reach = math.hypot(max(xs) - min(xs), max(ys) - min(ys)) / 2 + margin
+        x0, y0, x1, y1 = min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin
         for s in self.shapes:
-            if math.hypot(s.cx - cx, s.cy - cy) > reach + s.extent():
+            b = s.box  # bounding boxes apart by more than the margin: clear (most shapes)
+            if b[0] > x1 or b[2] < x0 or b[1] > y1 or b[3] < y0:
                 continue
             if s.distance_to_polygon(poly) <= margin:
                 return False

@@ -77,6 +77,29 @@ class Sim(Protocol):
         """Release ``obj`` (to ``to_body``'s hand if given)."""
 
 
+class Poses(Protocol):
+    """The robots' latest ground-truth poses, as fresh as they come (the node: VICON topics)."""
+
+    def pose(self, robot_id: int) -> tuple[float, float, float] | None:
+        """(x, y, yaw) of robot ``robot_id`` in the world frame, or None if not seen."""
+
+
+class DbPoses:
+    """Poses from the DB's VICON records (what the sensing node last wrote)."""
+
+    def __init__(self, db: Db) -> None:
+        self.db = db
+
+    def pose(self, robot_id: int) -> tuple[float, float, float] | None:
+        try:
+            rec = self.db.current(robot_id, VICON)
+        except Exception:  # the caller treats an unreadable pose as unknown
+            return None
+        if rec is None:
+            return None
+        return (float(rec["x"]), float(rec["y"]), float(rec["ry"]))
+
+
 class Clock(Protocol):
     """Time as the robots live it (sim time under the simulator)."""
 

@@ -1,14 +1,19 @@
-"""Thin rospy adapters of robot planning: the ``rp_cmd`` service over :class:`RobotPlanning`.
+"""Thin rospy adapters of robot planning over :class:`RobotPlanning`: the services ``rp_cmd``,
+``tms_rp/estimate`` (rp_estimate) and ``tms_rp/stop`` (rp_stop), the latched planned paths
+``tms_rp/<robot>/plan`` (nav_msgs/Path, frame ``world``) and the events ``tms_rp/cmd_event``.
 
 The interfaces of :mod:`tms_rp.interfaces` over ROS: the DB through ``tms_db_reader`` (reads)
 and ``tms_db_data`` (writes, confirmed by reading back), SmartPal V through
 ``/<robot>/rc_robot_control``, KXP through ``/<robot>/tms_rc_pmove`` and
-``/<robot>/tms_rc_katana``, the simulator's ``/tms_sim/attach`` and ``/tms_sim/detach``, and
-time from rospy (sim time under the simulator).
+``/<robot>/tms_rc_katana``, the simulator's ``/tms_sim/attach`` and ``/tms_sim/detach``, time
+from rospy (sim time under the simulator), and the robots' poses for the traffic watch from
+their VICON topics ``/vicon/<robot>/<robot>`` (the DB's records when a topic is silent).
 
 Parameters: ~world (world file, default sim_worlds/worlds/tms_room.yaml), ~seed (0),
 ~rc_timeout (wall s per RC call, 300), ~db_timeout (s, 2), ~pos_tol (m, 0.02), ~yaw_tol
-(rad, 3 degrees), ~max_corrections (6).
+(rad, 3 degrees), ~max_corrections (6); the traffic watch (sim s / m, see RpConfig):
+~watch (true), ~watch_period 0.05, ~lookahead 1.0, ~block_margin 0.05, ~robot_gap 0.10,
+~yield_wait 2.0, ~replan_every 0.5, ~block_timeout 30.
 """
 from __future__ import annotations
 
@@ -20,19 +25,28 @@ from pathlib import Path
 from typing import Any
 
 import rospy
-from geometry_msgs.msg import TransformStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from nav_msgs.msg import Path as PathMsg
 
 from tms_db.client import DbClient, DbUnavailable, to_record
 from tms_db.store import blank_record
 from tms_msg_db.msg import Tmsdb, TmsdbStamped
 from tms_msg_rc.srv import rc_robot_control, tms_rc_katana, tms_rc_pmove
 from tms_msg_rp.msg import RpCmdEvent
-from tms_msg_rp.srv import rp_cmd, rp_cmdResponse
+from tms_msg_rp.srv import (
+    rp_cmd,
+    rp_cmdResponse,
+    rp_estimate,
+    rp_estimateResponse,
+    rp_stop,
+    rp_stopResponse,
+)
 from tms_msg_sim.srv import Attach, Detach
 from tms_rp.commands import RobotPlanning, RpConfig
 from tms_rp.grid_map import load_room
 from tms_rp.ik import ArmIk
-from tms_rp.interfaces import DbUnavailableError, RcError, Record, SimError
+from tms_rp.interfaces import VICON, DbUnavailableError, RcError, Record, SimError
+from tms_rp.planner import Waypoint
 from tms_rp.robots import PROFILES, RobotProfile
 from tms_rp.trip import TripMeter
 
@@ -300,6 +314,51 @@ class RosClock:
         raise RuntimeError("shutting down")
 
 
+def yaw_of(q: Any) -> float:
+    """Yaw of a geometry_msgs Quaternion."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+class ViconPoses:
+    """The Poses interface: each robot's latest VICON pose from its topic, the DB's VICON
+    record when the topic has been silent for ``max_age`` wall seconds."""
+
+    def __init__(self, db: RosDb, max_age: float = 1.0) -> None:
+        self.db = db
+        self.max_age = max_age
+        self._latest: dict[int, tuple[float, float, float, float]] = {}
+        self._lock = threading.Lock()
+
+    def update(self, robot_id: int, msg: Any) -> None:
+        t, q = msg.transform.translation, msg.transform.rotation
+        with self._lock:
+            self._latest[robot_id] = (t.x, t.y, yaw_of(q), time.monotonic())
+
+    def pose(self, robot_id: int) -> tuple[float, float, float] | None:
+        with self._lock:
+            got = self._latest.get(robot_id)
+        if got is not None and time.monotonic() - got[3] <= self.max_age:
+            return got[:3]
+        try:
+            rec = self.db.current(robot_id, VICON)
+        except Exception:  # unknown, like a robot never seen: the caller copes
+            return None
+        return None if rec is None else (float(rec["x"]), float(rec["y"]), float(rec["ry"]))
+
+
+def path_message(route: Sequence[Waypoint], stamp: Any, frame: str = "world") -> Any:
+    """A planned route as nav_msgs/Path (positions on the floor, headings as quaternions)."""
+    msg = PathMsg()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    for wp in route:
+        ps = PoseStamped()
+        ps.header = msg.header
+        ps.pose.position.x, ps.pose.position.y = wp.x, wp.y
+        ps.pose.orientation.z, ps.pose.orientation.w = math.sin(wp.yaw / 2), math.cos(wp.yaw / 2)
+        msg.poses.append(ps)
+    return msg
+
+
 def _default_world() -> str:
     try:
         from tms_sim.spec import default_world_path
@@ -328,7 +387,7 @@ def _urdf_paths(world: str) -> dict[int, str]:
 
 
 class RpNode:
-    """The rp_cmd service."""
+    """The rp_cmd, tms_rp/estimate and tms_rp/stop services, the plan topics."""
 
     def __init__(self) -> None:
         world = str(rospy.get_param("~world", "") or _default_world())
@@ -346,9 +405,24 @@ class RpNode:
                        yaw_tol=float(rospy.get_param("~yaw_tol", math.radians(3.0))),
                        max_corrections=int(rospy.get_param("~max_corrections", 6)),
                        seed=int(rospy.get_param("~seed", 0)))
+        for name in ("watch_period", "lookahead", "block_margin", "robot_gap", "yield_wait",
+                     "replan_every", "block_timeout"):
+            value = rospy.get_param("~" + name, getattr(cfg, name))
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"parameter ~{name} = {value!r} is not a number") from None
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"parameter ~{name} = {value!r} must be a number >= 0")
+            setattr(cfg, name, value)
+        cfg.watch = bool(rospy.get_param("~watch", True))
         self.db = RosDb(timeout=float(rospy.get_param("~db_timeout", 2.0)))
+        self.poses = ViconPoses(self.db)
+        self.plan_pubs = {p.id: rospy.Publisher(f"tms_rp/{p.name}/plan", PathMsg, queue_size=1,
+                                                latch=True) for p in PROFILES.values()}
         self.core = RobotPlanning(room, self.db, controllers, RosSim(), RosClock(), ik_factory,
-                                  cfg, log=rospy.loginfo)
+                                  cfg, log=rospy.loginfo, poses=self.poses,
+                                  on_plan=self._on_plan)
         for problem in self.core.preload():
             rospy.logerr("tms_rp: no IK: %s", problem)
         # services are not recordable: every call also goes out as an event, with the metres
@@ -356,16 +430,52 @@ class RpNode:
         self.trips = TripMeter()
         self._vicon_subs = [
             rospy.Subscriber(f"/vicon/{p.name}/{p.name}", TransformStamped, self._on_vicon,
-                             callback_args=p.name, queue_size=10)
+                             callback_args=p, queue_size=10)
             for p in PROFILES.values()]
         self.event_pub = rospy.Publisher("tms_rp/cmd_event", RpCmdEvent, queue_size=100)
         self.service = rospy.Service("rp_cmd", rp_cmd, self.handle)
-        rospy.loginfo("tms_rp: serving rp_cmd for %s; map %s",
+        self.estimate_service = rospy.Service("tms_rp/estimate", rp_estimate,
+                                              self.handle_estimate)
+        self.stop_service = rospy.Service("tms_rp/stop", rp_stop, self.handle_stop)
+        rospy.loginfo("tms_rp: serving rp_cmd, tms_rp/estimate, tms_rp/stop for %s; map %s",
                       ", ".join(f"{p.id} {p.name}" for p in PROFILES.values()), world)
 
-    def _on_vicon(self, msg: Any, robot: str) -> None:
+    def _on_vicon(self, msg: Any, robot: RobotProfile) -> None:
         t = msg.transform.translation
-        self.trips.add(robot, t.x, t.y)
+        self.trips.add(robot.name, t.x, t.y)
+        self.poses.update(robot.id, msg)
+
+    def _on_plan(self, robot: RobotProfile, route: Sequence[Waypoint]) -> None:
+        pub = self.plan_pubs.get(robot.id)
+        if pub is not None:
+            pub.publish(path_message(route, rospy.Time.now()))
+
+    def handle_estimate(self, req: Any) -> rp_estimateResponse:
+        """rp_estimate: never a traceback to the caller."""
+        wall0 = time.monotonic()
+        try:
+            subtasks = [(int(st.command), list(st.arg)) for st in req.subtasks]
+            out = self.core.estimate(int(req.robot_id), subtasks)
+        except Exception as exc:  # a bug: still an answer
+            rospy.logerr("tms_rp: estimate for %s: %s", req.robot_id, exc)
+            return rp_estimateResponse(result=0, message=f"internal error: {exc}")
+        rospy.logdebug("tms_rp: estimate for %d in %.1f ms: %s", req.robot_id,
+                       (time.monotonic() - wall0) * 1e3, out)
+        return rp_estimateResponse(result=out.result, path_length=out.path_length,
+                                   duration=out.duration, durations=list(out.durations),
+                                   message=out.message)
+
+    def handle_stop(self, req: Any) -> rp_stopResponse:
+        """rp_stop: never a traceback to the caller."""
+        try:
+            out = self.core.stop(int(req.robot_id), str(req.reason))
+        except Exception as exc:  # a bug: still an answer
+            rospy.logerr("tms_rp: stop %s: %s", req.robot_id, exc)
+            return rp_stopResponse(result=0, message=f"internal error: {exc}", interrupted=0)
+        if not out.result:
+            rospy.logwarn("tms_rp: stop %d: %s", req.robot_id, out.message)
+        return rp_stopResponse(result=out.result, message=out.message,
+                               interrupted=out.interrupted)
 
     def handle(self, req: Any) -> rp_cmdResponse:
         prof = PROFILES.get(int(req.robot_id))

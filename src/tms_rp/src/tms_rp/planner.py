@@ -22,6 +22,8 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from tms_rp.grid_map import GridMap
 
 SQRT2 = math.sqrt(2.0)
@@ -89,6 +91,20 @@ class Waypoint:
 # --------------------------------------------------------------------- A*
 
 
+def _search_arrays(grid: GridMap) -> tuple[int, list[bool], list[bool]]:
+    """The grid as A* walks it: flat lists (much faster to index than numpy) with a border of
+    blocked cells, so neighbours need no bounds checks. Cached on the grid (grids are reused)."""
+    cached = getattr(grid, "_search", None)
+    if cached is not None and cached[0] is grid.occ:
+        return cached[1]
+    w = grid.nx + 2
+    blocked = np.pad(grid.occ, 1, constant_values=True).ravel().tolist()
+    near = np.pad(grid.near, 1, constant_values=True).ravel().tolist()
+    out = (w, blocked, near)
+    grid._search = (grid.occ, out)  # keyed on the array: a repaired copy gets its own
+    return out
+
+
 def astar(grid: GridMap, start: Point, goal: Point) -> list[Point]:
     """Cell-centre path from ``start`` to ``goal`` (both must be free cells); PlanError if none.
 
@@ -100,48 +116,52 @@ def astar(grid: GridMap, start: Point, goal: Point) -> list[Point]:
         raise PlanError(f"start ({start[0]:.3f}, {start[1]:.3f}) is in collision")
     if not grid.free_cell(gr, gc):
         raise PlanError(f"goal ({goal[0]:.3f}, {goal[1]:.3f}) is in collision")
-    nx, ny = grid.nx, grid.ny
-    blocked = grid.occ.ravel().tolist()  # plain lists: much faster indexing than numpy
-    near = grid.near.ravel().tolist()
-    s, g = sr * nx + sc, gr * nx + gc
-
-    def h(idx: int) -> float:
-        dr, dc = abs(idx // nx - gr), abs(idx % nx - gc)
-        return (dr + dc) + (SQRT2 - 2.0) * min(dr, dc)
-
-    best = {s: 0.0}
+    w, blocked, near = _search_arrays(grid)
+    # padded indices: row r, col c of the grid is (r + 1) * w + c + 1
+    s, g = (sr + 1) * w + sc + 1, (gr + 1) * w + gc + 1
+    gr1, gc1 = gr + 1, gc + 1
+    # (offset, length, and for a diagonal the two orthogonal neighbours it passes between)
+    moves = ((1, 1.0, 0, 0), (-1, 1.0, 0, 0), (w, 1.0, 0, 0), (-w, 1.0, 0, 0),
+             (w + 1, SQRT2, w, 1), (w - 1, SQRT2, w, -1), (-w + 1, SQRT2, -w, 1),
+             (-w - 1, SQRT2, -w, -1))
+    k = SQRT2 - 2.0
+    inf = math.inf
+    best = [inf] * len(blocked)
+    best[s] = 0.0
     parent = {s: -1}
-    heap = [(h(s), 0.0, s)]
-    closed = set()
+    dr, dc = abs(sr + 1 - gr1), abs(sc + 1 - gc1)
+    heap = [((dr + dc) + k * min(dr, dc), 0.0, s)]
+    closed = bytearray(len(blocked))
+    pop, push = heapq.heappop, heapq.heappush
+    found = False
     while heap:
-        _, cost, idx = heapq.heappop(heap)
+        _, cost, idx = pop(heap)
         if idx == g:
+            found = True
             break
-        if idx in closed:
+        if closed[idx]:
             continue
-        closed.add(idx)
-        r, c = divmod(idx, nx)
-        for dr, dc, step in _MOVES:
-            rr, cc = r + dr, c + dc
-            if not (0 <= rr < ny and 0 <= cc < nx):
-                continue
-            nidx = rr * nx + cc
-            if blocked[nidx] or nidx in closed:
-                continue
-            if dr and dc and (blocked[r * nx + cc] or blocked[rr * nx + c]):
+        closed[idx] = 1
+        for d, step, vert, horiz in moves:
+            nidx = idx + d
+            if blocked[nidx] or closed[nidx] or (vert and (blocked[idx + vert] or
+                                                           blocked[idx + horiz])):
                 continue
             ncost = cost + (step * NEAR_COST if near[nidx] else step)
-            if ncost < best.get(nidx, math.inf):
+            if ncost < best[nidx]:
                 best[nidx] = ncost
                 parent[nidx] = idx
-                heapq.heappush(heap, (ncost + h(nidx), ncost, nidx))
-    else:
+                r, c = divmod(nidx, w)
+                dr, dc = abs(r - gr1), abs(c - gc1)
+                push(heap, (ncost + (dr + dc) + k * (dr if dr < dc else dc), ncost, nidx))
+    if not found:
         raise PlanError(f"no path from ({start[0]:.3f}, {start[1]:.3f}) to "
                         f"({goal[0]:.3f}, {goal[1]:.3f}): the goal is not reachable")
     cells = []
     idx = g
     while idx != -1:
-        cells.append(grid.center(*divmod(idx, nx)))
+        r, c = divmod(idx, w)
+        cells.append(grid.center(r - 1, c - 1))
         idx = parent[idx]
     cells.reverse()
     cells[0], cells[-1] = (start[0], start[1]), (goal[0], goal[1])

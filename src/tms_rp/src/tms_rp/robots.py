@@ -1,7 +1,8 @@
 """Per-robot profiles: the only place in RP that branches on the robot id (besides RC adapters).
 
 A profile says how a robot is built (footprint, holonomic or not, which joints the IK may move,
-its hand link), how it is driven (which RC interface) and what it can do (subtask ids).
+its hand link), how it is driven (which RC interface, how fast: :class:`DriveModel`), what it
+can do (subtask ids) and how long its fixed parts take (for estimates without moving it).
 """
 from __future__ import annotations
 
@@ -18,6 +19,56 @@ SUBTASK_NAMES: dict[int, str] = {
 
 class UnknownRobot(ValueError):
     """A robot id without a profile."""
+
+
+def _law_time(err: float, vmax: float, acc: float, kp: float, vmin: float, tol: float) -> float:
+    """Seconds the RC's closed loop takes to cover ``err`` with its speed law
+    ``max(min(vmax, kp e, sqrt(2 acc e)), vmin)`` of the remaining error e, until e <= tol / 2
+    (tms_rc.motion: speed_profile and the settle hysteresis), plus the ramp from standstill."""
+    end = tol / 2.0
+    if err <= end:
+        return 0.0
+    # midpoint rule on a geometric grid of e: the law is smooth between its few kinks
+    n = 48
+    ratio = (err / end) ** (1.0 / n)
+    total, lo = 0.0, end
+    for _ in range(n):
+        hi = lo * ratio
+        mid = 0.5 * (lo + hi)
+        v = max(min(vmax, kp * mid, math.sqrt(2.0 * acc * mid)), vmin)
+        total += (hi - lo) / v
+        lo = hi
+    v0 = max(min(vmax, kp * err, math.sqrt(2.0 * acc * err)), vmin)
+    return total + v0 / (2.0 * acc)  # accelerating from standstill costs about v0 / 2a more
+
+
+@dataclass(frozen=True)
+class DriveModel:
+    """How the robot's controller drives its base (tms_rc's limits, gains and tolerances) and
+    the fixed times robot planning adds, for estimates. m, rad, s (sim time)."""
+
+    max_lin: float = 0.3
+    max_ang: float = 0.5
+    acc_lin: float = 0.5
+    acc_ang: float = 1.0
+    kp_lin: float = 1.5
+    kp_ang: float = 2.0
+    min_lin: float = 0.01
+    min_ang: float = 0.02
+    pos_tol: float = 0.01
+    ang_tol: float = math.radians(1.0)
+    step_overhead: float = 0.5  # per route step: RP waits for the DB pose to settle, RC call
+    arrive_overhead: float = 1.0  # the final approach: about one correction near the goal
+
+    def translate_time(self, distance: float) -> float:
+        """Seconds to drive ``distance`` [m] straight (one RC motion)."""
+        return _law_time(abs(distance), self.max_lin, self.acc_lin, self.kp_lin, self.min_lin,
+                         self.pos_tol)
+
+    def turn_time(self, angle: float) -> float:
+        """Seconds to turn in place by ``angle`` [rad] (one RC motion)."""
+        return _law_time(abs(angle), self.max_ang, self.acc_ang, self.kp_ang, self.min_ang,
+                         self.ang_tol)
 
 
 @dataclass(frozen=True)
@@ -49,6 +100,13 @@ class RobotProfile:
     # moves are slow to settle, and the arm alone follows a line well)
     line_locked: tuple[str, ...] = ()
     margin: float = 0.03  # clearance kept from obstacles when planning [m]
+    drive: DriveModel = field(default_factory=DriveModel)
+    # fixed times of the arm subtasks [s, sim], measured in the simulated room (tms_rc's
+    # default joint speeds): the grasp's arm motions, the give's arm motions after its move
+    grasp_time: float = 20.0
+    give_time: float = 15.0
+    sensing_time: float = 0.1  # 9007 only reads the DB
+    random_move_distance: float = 0.45  # 9006: the middle of its 0.3..0.6 m range
 
     @property
     def radius(self) -> float:
@@ -68,6 +126,8 @@ SMARTPAL5 = RobotProfile(
     ik_joints=("waist_yaw", "waist_pitch", *_SMARTPAL_ARM), hand_link="r_hand_link",
     carry_point=(0.22, -0.20, 0.90), handover_height=1.0,
     line_locked=("waist_yaw", "waist_pitch"),
+    drive=DriveModel(max_lin=0.3, max_ang=0.5),  # smartpal5_controller's defaults
+    grasp_time=22.5, give_time=13.5,
 )
 
 KXP = RobotProfile(
@@ -78,6 +138,8 @@ KXP = RobotProfile(
     carry_point=(0.15, 0.0, 0.90), grasp_pitch=0.45,  # a 5-DOF arm reaching down to a table
     hand_y_sign=-1,  # the Katana's natural wrist roll
     handover_height=0.8,  # the Katana sits at ~0.4 m: 1.0 m is at the edge of its reach
+    drive=DriveModel(max_lin=0.3, max_ang=0.6),  # kxp_controller's defaults
+    grasp_time=46.0, give_time=10.0,  # the Katana's longer, slower lines
 )
 
 PROFILES: dict[int, RobotProfile] = {p.id: p for p in (SMARTPAL5, KXP)}
