@@ -489,8 +489,10 @@ def test_every_run_is_journalled_from_request_to_outcome(rig):
     assert r.tm.journal.flush(5.0)
     mine = [e for e in r.journal.entries if e["run_id"] == got.run_id]
     assert mine[0]["kind"] == "run" and '"task_id": 8001' in mine[0]["request"]
-    states = [e["state"] for e in mine if e.get("state")]
-    assert states == ["queued", "running", "succeeded"]
+    states = [(e["kind"], e["state"]) for e in mine if e.get("state")]
+    assert states == [("event", "queued"), ("event", "running"), ("event", "succeeded"),
+                      ("run", "succeeded")]
+    assert mine[-1]["message"].startswith("all 3 subtasks ended normally")
     sub = [(e["label"], e["event"]) for e in mine if e.get("label")]
     assert sub == [("move", "started"), ("move", "succeeded"), ("grasp", "started"),
                    ("grasp", "succeeded"), ("give", "started"), ("give", "succeeded")]
@@ -502,13 +504,18 @@ def test_a_restart_continues_queued_runs_and_ends_running_ones(rig):
                 "priority": 0, "task_name": "get_object",
                 "request": journal.request_json(req(robot=robot), chosen_robot_id=robot)}
 
-    store = Journal([row(7, "running", A), row(8, "queued", A), row(9, "queued", B)], max_id=9)
+    later = row(6, "queued", A)
+    later["priority"] = 3  # journalled before 8 but with a higher priority: it runs first
+    store = Journal([later, row(7, "running", A), row(8, "queued", A), row(9, "queued", B)],
+                    max_id=9)
     r = rig(journal_store=store)
     requeued, aborted = r.tm.recover()
-    assert (requeued, aborted) == ([8, 9], [7])
+    assert (requeued, aborted) == ([6, 8, 9], [7])
     assert (A, "scheduler restarted") in r.stops
     assert r.reporter.final[7].state == "aborted"
-    assert r.reporter.wait(8).state == "succeeded" and r.reporter.wait(9).state == "succeeded"
+    assert all(r.reporter.wait(i).state == "succeeded" for i in (6, 8, 9))
+    sched = r.tm.scheduler
+    assert sched.get(6).started_at < sched.get(8).started_at  # priority, not journal order
     assert r.tm.request(req(robot=A)).run_id == 10
     assert r.tm.journal.flush(5.0)
     ended = [e for e in store.entries if e["run_id"] == 7]

@@ -57,7 +57,7 @@ def test_database_not_reachable_is_rejected_and_scheduler_keeps_serving(rospy_no
     try:
         resp = request(rospy_node, 8005, 2002, 7001)
         assert resp.result == 0 and "database not reachable" in resp.message, resp.message
-        assert "tms_db_reader" in resp.message
+        assert "tms_db" in resp.message  # the service that does not answer
         db = rosrun("tms_db", "tms_db_manager", params={"db_path": tmp_path / "db.sqlite"},
                     log=tmp_path / "db.log")
         rospy_node.wait_for_service("/tms_db_reader", timeout=20)

@@ -19,6 +19,7 @@ class StatusLog:
         self.rospy = rospy
         self.status: dict[int, list] = {}
         self.events: dict[int, list] = {}
+        self.ended: dict[int, float] = {}  # perf_counter when the final status arrived
         self.cond = threading.Condition()
         self.subs = [
             rospy.Subscriber("/tms_ts/task_status", TaskStatus, self._on_status, queue_size=1000),
@@ -29,6 +30,8 @@ class StatusLog:
     def _on_status(self, msg) -> None:
         with self.cond:
             self.status.setdefault(msg.run_id, []).append(msg)
+            if msg.state in FINAL:
+                self.ended.setdefault(msg.run_id, time.perf_counter())
             self.cond.notify_all()
 
     def _on_event(self, msg) -> None:
@@ -63,6 +66,17 @@ class StatusLog:
                                        f"of {count} subtask events within {timeout} s")
                 self.cond.wait(left)
             return list(self.events[run_id])
+
+    def end_time(self, run_id: int) -> float | None:
+        with self.cond:
+            return self.ended.get(run_id)
+
+    def forget_before(self, run_id: int) -> None:
+        """Drop what was collected for runs before ``run_id`` (long benchmarks)."""
+        with self.cond:
+            for store in (self.status, self.events, self.ended):
+                for k in [k for k in store if k < run_id]:
+                    del store[k]
 
     def states(self, run_id: int) -> list[str]:
         with self.cond:

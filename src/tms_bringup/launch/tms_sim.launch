@@ -5,6 +5,7 @@
   <arg name="scenario" default="default"/>
   <arg name="realtime" default="true"/>
   <arg name="db_path" default=""/>
+  <arg name="db_url" default=""/>
   <arg name="artifact_dir" default=""/>
   <arg name="vicon_rate" default="100"/>
   <!-- fast mode (realtime false): at most this many sim seconds per wall second, 0 = no cap.
@@ -22,6 +23,7 @@
 
   <include file="$(find tms_bringup)/launch/tms_ts.launch">
     <arg name="db_path" value="$(arg db_path)"/>
+    <arg name="db_url" value="$(arg db_url)"/>
     <arg name="artifact_dir" value="$(arg artifact_dir)"/>
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
   </include>

@@ -1,21 +1,30 @@
 <!-- Database, task scheduler and text requests of ROS-TMS (nothing robot-side: serve /rp_cmd
      yourself).
-     roslaunch tms_bringup tms_ts.launch [db_path:=/path/db.sqlite] [artifact_dir:=/path] -->
+     roslaunch tms_bringup tms_ts.launch [db_path:=/path/db.sqlite | db_url:=postgresql://...]
+       [artifact_dir:=/path]
+     The DB and the scheduler are respawned if they die: the scheduler then reads its journal back
+     (queued runs continue, runs that were executing end aborted "scheduler restarted"). -->
 <launch>
   <!-- empty = the nodes' defaults: $ROS_HOME/tms_db.sqlite, $TMS_BAGS_DIR/<start time>_tms_ts -->
   <arg name="db_path" default=""/>
+  <!-- a database URL overrides db_path: postgresql://user@host:port/dbname (several hosts share
+       one DB) or sqlite:///abs/path -->
+  <arg name="db_url" default=""/>
   <arg name="seed_file" default="$(find tms_db)/config/seed.yaml"/>
   <arg name="artifact_dir" default=""/>
   <arg name="rp_service" default="rp_cmd"/>
   <arg name="subtask_timeout" default="300.0"/>
   <arg name="service_wait_timeout" default="5.0"/>
 
-  <node pkg="tms_db" type="tms_db_manager" name="tms_db_manager" output="screen" required="true">
+  <node pkg="tms_db" type="tms_db_manager" name="tms_db_manager" output="screen" respawn="true"
+        respawn_delay="1">
     <param name="db_path" value="$(arg db_path)"/>
+    <param name="db_url" value="$(arg db_url)"/>
     <param name="seed_file" value="$(arg seed_file)"/>
   </node>
 
-  <node pkg="tms_ts" type="tms_ts_master" name="tms_ts_master" output="screen" required="true">
+  <node pkg="tms_ts" type="tms_ts_master" name="tms_ts_master" output="screen" respawn="true"
+        respawn_delay="1">
     <param name="artifact_dir" value="$(arg artifact_dir)"/>
     <param name="rp_service" value="$(arg rp_service)"/>
     <param name="subtask_timeout" value="$(arg subtask_timeout)"/>

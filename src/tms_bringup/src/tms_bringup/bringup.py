@@ -87,6 +87,8 @@ def wait_for_services(names: tuple[str, ...], timeout: float) -> list[str]:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
     p.add_argument("--db", default="", help="SQLite file of the database")
+    p.add_argument("--db-url", default="",
+                   help="database URL instead (postgresql://user@host:port/db, sqlite:///path)")
     p.add_argument("--artifact-dir", default="", help="where each run's script is saved")
     p.add_argument("--launch", default="tms_ts.launch", help="launch file of tms_bringup")
     p.add_argument("--sim", action="store_true", help="the whole simulated system (tms_sim.launch)")
@@ -131,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         launch_args.append("realtime:=false")
     if args.db:
         launch_args.append(f"db_path:={args.db}")
+    if args.db_url:
+        launch_args.append(f"db_url:={args.db_url}")
     if args.artifact_dir:
         launch_args.append(f"artifact_dir:={args.artifact_dir}")
     try:

@@ -214,6 +214,9 @@ class TaskMaster:
         """Scheduler callback: queued, running or a final state."""
         self.reporter.changed(run)
         self._journal_event(run, run.state, run.message or run.state, state=run.state)
+        if run.state in FINAL_STATES and self.journal is not None:
+            # the run's row carries its outcome's message (events alone set only the state)
+            self.journal.add(self._entry("run", run, state=run.state, message=run.message))
 
     def subtask_event(self, run: Run, label: str, command: int, args: list[float], event: str,
                       message: str) -> None:
@@ -252,11 +255,14 @@ class TaskMaster:
                       robot_id=int(row.get("robot_id", 0)), priority=int(row.get("priority", 0)),
                       task_name=str(row.get("task_name", "")), state="aborted", message=reason)
             self._journal_event(run, journal.RESTARTED, reason, state="aborted")
+            if self.journal is not None:
+                self.journal.add(self._entry("run", run, state="aborted", message=reason))
             if row.get("state") == RUNNING and run.robot_id and self.stop_robot is not None:
                 self._stop_now(run.robot_id, reason)
             self.reporter.changed(run)
 
-        requeued, aborted = journal.recover(rows, resubmit, end)
+        with self.scheduler.held():
+            requeued, aborted = journal.recover(rows, resubmit, end)
         if requeued or aborted:
             _log.warning("recovered the journal: %d queued run(s) continue (%s), %d ended "
                          "aborted (%s)", len(requeued), requeued, len(aborted), aborted)

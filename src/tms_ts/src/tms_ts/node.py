@@ -13,11 +13,16 @@ import threading
 import time
 import warnings
 from collections import deque
+from typing import Any
 
 import rospy
 
-from tms_db.client import DbClient, DbError, DbUnavailable
-from tms_msg_ts.msg import SubtaskEvent, TaskScript, TaskStatus, TsRequestEvent
+from tms_db.client import DbClient, DbError, DbUnavailable, JournalClient
+from tms_db.store import DbError as StoreError
+from tms_db.store import capabilities_of, deadline_of
+from tms_msg_rp.msg import Subtask
+from tms_msg_rp.srv import rp_estimate, rp_estimateRequest, rp_stop, rp_stopRequest
+from tms_msg_ts.msg import RobotCandidate, SubtaskEvent, TaskScript, TaskStatus, TsRequestEvent
 from tms_msg_ts.srv import (
     ts_cancel,
     ts_cancelResponse,
@@ -27,12 +32,17 @@ from tms_msg_ts.srv import (
     ts_state_controlRequest,
     ts_state_controlResponse,
 )
-from tms_ts import service_state
+from tms_ts import journal, rpn, service_state
 from tms_ts.executor import Executor
-from tms_ts.prepare import RequestError, prepare
-from tms_ts.scheduler import FINAL_STATES, Run, Scheduler
+from tms_ts.introspection_ros import IntrospectionPublisher
+from tms_ts.master import Accepted, TaskMaster
+from tms_ts.scheduler import FINAL_STATES, Run
+from tms_ts.selection import Estimate, RobotInfo
 from tms_ts.smach_compat import route_smach_logs_to_rospy
 from tms_ts.timing import TimingControl
+
+# runs read back from the journal at start (every unfinished one)
+JOURNAL_READ_LIMIT = 1_000_000
 
 
 class DbLookup:
@@ -46,6 +56,88 @@ class DbLookup:
 
     def subtask_names(self) -> dict[int, str]:
         return {int(r.id): r.name for r in self.client.by_type("subtask")}
+
+    def subtask_deadlines(self) -> dict[int, float]:
+        out: dict[int, float] = {}
+        for r in self.client.by_type("subtask"):
+            try:
+                seconds = deadline_of(r.etcdata)
+            except StoreError as exc:  # a bad row must not block every request
+                rospy.logwarn_throttle(60, "subtask %d: bad deadline in the DB: %s", r.id, exc)
+                continue
+            if seconds is not None:
+                out[int(r.id)] = seconds
+        return out
+
+    def robots(self) -> list[RobotInfo]:
+        out = []
+        for r in self.client.by_type("robot"):
+            try:
+                caps = capabilities_of(r.etcdata)
+            except StoreError as exc:
+                rospy.logwarn_throttle(60, "robot %d: bad capabilities in the DB: %s", r.id, exc)
+                caps = None
+            out.append(RobotInfo(int(r.id), r.name, caps))
+        return out
+
+
+class RpEstimator:
+    """Robot planning's ``tms_rp/estimate`` as a :data:`tms_ts.selection.Estimator`."""
+
+    def __init__(self, service: str, timeout: float) -> None:
+        self.service, self.timeout = service, timeout
+
+    def __call__(self, robot_id: int, subtasks: list[tuple[int, list[float]]]) -> Estimate:
+        req = rp_estimateRequest(robot_id=robot_id,
+                                 subtasks=[Subtask(command=c, arg=a) for c, a in subtasks])
+        try:
+            resp = service_state.call_service(self.service, rp_estimate, req,
+                                              wait_timeout=self.timeout,
+                                              call_timeout=self.timeout)
+        except RuntimeError as exc:
+            return Estimate(False, message=str(exc))
+        return Estimate(bool(resp.result), resp.path_length, resp.duration, list(resp.durations),
+                        resp.message)
+
+
+class RpStopper:
+    """Robot planning's ``tms_rp/stop``: stop a robot now (bounded)."""
+
+    def __init__(self, service: str, timeout: float) -> None:
+        self.service, self.timeout = service, timeout
+
+    def __call__(self, robot_id: int, reason: str) -> tuple[bool, str]:
+        resp = service_state.call_service(
+            self.service, rp_stop, rp_stopRequest(robot_id=robot_id, reason=reason),
+            wait_timeout=self.timeout, call_timeout=self.timeout)
+        if not resp.result:
+            rospy.logwarn("stopping robot %d: %s", robot_id, resp.message)
+        return bool(resp.result), resp.message
+
+
+class RosJournal:
+    """The DB's journal services as a :class:`tms_ts.master.JournalStore`."""
+
+    def __init__(self, timeout: float) -> None:
+        self.client = JournalClient(timeout=timeout)
+
+    def write(self, entries: list[dict]) -> None:
+        try:
+            self.client.write(entries)
+        except DbUnavailable as exc:
+            raise journal.Unavailable(str(exc)) from None
+        except DbError as exc:
+            raise journal.Rejected(str(exc)) from None
+
+    def read_unfinished(self) -> tuple[list[dict], int]:
+        runs, _, max_id = self.client.read(state="unfinished", limit=JOURNAL_READ_LIMIT)
+        return runs, max_id
+
+
+def candidate_msgs(candidates: list[Any]) -> list[RobotCandidate]:
+    return [RobotCandidate(robot_id=c.robot_id, name=c.name, capable=c.capable,
+                           path_length=c.path_length, duration=c.duration, waiting=c.waiting,
+                           cost=c.cost, message=c.message) for c in candidates]
 
 
 class OrderedPublisher:
@@ -127,10 +219,12 @@ class RosReporter:
                 self._progress.pop(run.run_id, None)
             else:
                 self._progress[run.run_id] = (done, total)
+        task = run.payload
+        candidates = candidate_msgs(task.candidates) if task is not None else []
         self.out.publish(self.status_pub, TaskStatus, rospy.Time.now(), dict(
             run_id=run.run_id, task_id=run.task_id, task_name=run.task_name,
             robot_id=run.robot_id, priority=run.priority, state=state, active=active,
-            done=done, total=total, message=message))
+            done=done, total=total, message=message, candidates=candidates))
 
     def changed(self, run: Run) -> None:
         """Scheduler callback: queued, running, or a final state."""
@@ -153,8 +247,11 @@ class RosReporter:
         self.out.publish(self.request_pub, TsRequestEvent, stamp, dict(
             rostime=req.rostime, task_id=req.task_id, robot_id=req.robot_id,
             object_id=req.object_id, user_id=req.user_id, place_id=req.place_id,
-            priority=req.priority, result=resp.result, message=resp.message,
-            run_id=resp.run_id, chosen_robot_id=resp.robot_id, wall_duration=wall_duration))
+            priority=req.priority, run_timeout=req.run_timeout,
+            timeout_subtask_ids=req.timeout_subtask_ids, timeout_seconds=req.timeout_seconds,
+            result=resp.result, message=resp.message, run_id=resp.run_id,
+            chosen_robot_id=resp.robot_id, candidates=resp.candidates,
+            wall_duration=wall_duration))
 
     def script(self, run: Run, text: str, path: str) -> None:
         self.out.publish(self.script_pub, TaskScript, rospy.Time.now(), dict(
@@ -163,7 +260,6 @@ class RosReporter:
 
 
 def _total_of(run: Run) -> int:
-    from tms_ts import rpn
     return len(rpn.leaves(run.payload.tree)) if run.payload is not None else 0
 
 
@@ -174,7 +270,7 @@ def default_artifact_dir() -> str:
 
 
 class TaskSchedulerNode:
-    """Wires ROS services and topics to the scheduler, executor and timing control."""
+    """Wires ROS services and topics to the :class:`~tms_ts.master.TaskMaster` core."""
 
     def __init__(self) -> None:
         route_smach_logs_to_rospy(info_as_debug=True)  # per-transition info lines cost ~1 ms
@@ -184,14 +280,38 @@ class TaskSchedulerNode:
         self.timing = TimingControl()
         self.reporter = RosReporter()
         artifact_dir = rospy.get_param("~artifact_dir", "") or default_artifact_dir()
+        rp_timeout = float(rospy.get_param("~rp_timeout", 2.0))
+        stopper = RpStopper(rospy.get_param("~stop_service", "tms_rp/stop"), rp_timeout)
+        estimator = None
+        if rospy.get_param("~robot_selection", True):
+            estimator = RpEstimator(rospy.get_param("~estimate_service", "tms_rp/estimate"),
+                                    rp_timeout)
+        self.introspection = None
+        if rospy.get_param("~introspection", True):
+            self.introspection = IntrospectionPublisher(rospy.get_param("~smach_server",
+                                                                        "/tms_ts"))
         self.executor = Executor(
             self.timing, self.reporter,
             service_name=rospy.get_param("~rp_service", "rp_cmd"),
             wait_timeout=float(rospy.get_param("~service_wait_timeout", 5.0)),
             call_timeout=float(rospy.get_param("~subtask_timeout", 300.0)),
             judge_timeout=float(rospy.get_param("~judge_timeout", 5.0)),
-            artifact_dir=artifact_dir)
-        self.scheduler = Scheduler(self.executor, self.reporter.changed)
+            artifact_dir=artifact_dir, clock=rospy.get_time, stop_robot=stopper,
+            introspector=self.introspection)
+        store = None
+        if rospy.get_param("~journal", True):
+            store = RosJournal(float(rospy.get_param("~db_timeout", 2.0)))
+        self.master = TaskMaster(self.lookup, self.executor, self.reporter, estimator=estimator,
+                                 stop_robot=stopper, journal_store=store, clock=rospy.get_time)
+        self.scheduler = self.master.scheduler
+        self._db_timeout = float(rospy.get_param("~db_timeout", 2.0))
+        # requests are served only once the previous scheduler's runs are back in the queues
+        self._recovered = threading.Event()
+        if store is None:
+            self._recovered.set()
+        else:
+            threading.Thread(target=self._recover, name="tms_ts_recover", daemon=True,
+                             args=(float(rospy.get_param("~journal_wait", 30.0)),)).start()
         self._services = [
             rospy.Service("tms_ts_master", ts_req, self.handle_request),
             rospy.Service("tms_ts/cancel", ts_cancel, self.handle_cancel),
@@ -200,6 +320,29 @@ class TaskSchedulerNode:
         rospy.on_shutdown(self.shutdown)
         rospy.loginfo("tms_ts_master ready; scripts of runs go to %s", artifact_dir)
 
+    def _recover(self, wait: float) -> None:
+        """Before serving: continue the queued runs of a previous scheduler, end its running
+        ones. Waits (bounded) for the DB's journal."""
+        deadline = time.monotonic() + wait
+        try:
+            while not rospy.is_shutdown():
+                try:
+                    requeued, aborted = self.master.recover()
+                    if requeued or aborted:
+                        rospy.logwarn("journal: %d queued run(s) continue, %d that were "
+                                      "running ended aborted (scheduler restarted)",
+                                      len(requeued), len(aborted))
+                    return
+                except (DbUnavailable, DbError, RuntimeError) as exc:
+                    if time.monotonic() >= deadline:
+                        rospy.logerr("journal not readable within %g s (%s): runs a previous "
+                                     "scheduler left are not recovered; run ids may repeat",
+                                     wait, exc)
+                        return
+                    time.sleep(0.2)
+        finally:
+            self._recovered.set()
+
     def handle_request(self, req) -> ts_reqResponse:
         stamp, wall0 = rospy.Time.now(), time.monotonic()
         resp = self._serve_request(req)
@@ -207,35 +350,28 @@ class TaskSchedulerNode:
         return resp
 
     def _serve_request(self, req) -> ts_reqResponse:
+        if not self._recovered.wait(self._db_timeout):
+            got = Accepted(0, "database not reachable: the task scheduler is still waiting "
+                              "for tms_db/journal_read to read back the runs it had queued",
+                           0, req.robot_id)
+            rospy.logwarn("request for task %d rejected: %s", req.task_id, got.message)
+            return ts_reqResponse(result=0, message=got.message, robot_id=req.robot_id)
         try:
-            task = prepare(req, self.lookup)
-        except RequestError as exc:
-            return self._reject(req, str(exc))
+            got = self.master.request(req)
         except DbUnavailable as exc:
-            return self._reject(req, f"database not reachable: {exc}")
+            got = Accepted(0, f"database not reachable: {exc}", 0, req.robot_id)
         except DbError as exc:
-            return self._reject(req, f"database error: {exc}")
-        run = Run(run_id=self.scheduler.new_run_id(), task_id=task.task_id,
-                  robot_id=task.robot_id, priority=int(req.priority), task_name=task.task_name,
-                  payload=task)
-        try:
-            self.scheduler.submit(run)
-        except RuntimeError as exc:
-            return self._reject(req, str(exc))
-        rospy.loginfo("run %d accepted: task %d %s on robot %d", run.run_id, task.task_id,
-                      task.task_name, task.robot_id)
-        return ts_reqResponse(result=1, run_id=run.run_id, robot_id=task.robot_id,
-                              message=f"run {run.run_id} accepted: task {task.task_id} "
-                                      f"{task.task_name} on robot {task.robot_id}")
-
-    @staticmethod
-    def _reject(req, message: str) -> ts_reqResponse:
-        rospy.logwarn("request for task %d rejected: %s", req.task_id, message)
-        return ts_reqResponse(result=0, run_id=0, robot_id=req.robot_id, message=message)
+            got = Accepted(0, f"database error: {exc}", 0, req.robot_id)
+        if got.result:
+            rospy.loginfo(got.message)
+        else:
+            rospy.logwarn("request for task %d rejected: %s", req.task_id, got.message)
+        return ts_reqResponse(result=got.result, message=got.message, run_id=got.run_id,
+                              robot_id=got.robot_id, candidates=candidate_msgs(got.candidates))
 
     def handle_cancel(self, req) -> ts_cancelResponse:
-        ok, message = self.scheduler.cancel(int(req.run_id))
-        return ts_cancelResponse(result=int(ok), message=message)
+        ok, message, ids = self.master.cancel(int(req.run_id), int(req.robot_id))
+        return ts_cancelResponse(result=int(ok), message=message, run_ids=ids)
 
     def handle_state_control(self, req) -> ts_state_controlResponse:
         run_id, kind = int(req.run_id), int(req.type)
@@ -255,14 +391,16 @@ class TaskSchedulerNode:
                 self.timing.ended(run_id, req.label, req.state == 1, req.error_msg)
                 return ts_state_controlResponse(result=1, message="updated")
             if kind == ts_state_controlRequest.TYPE_ABORT:
-                ok, message = self.scheduler.cancel(run_id)
+                ok, message, _ = self.master.cancel(run_id)
                 return ts_state_controlResponse(result=int(ok), message=message)
             raise ValueError(f"unknown type {kind}: use 0 judge, 1 update, 2 abort")
         except (KeyError, ValueError) as exc:
             return ts_state_controlResponse(result=0, message=str(exc).strip("'\""))
 
     def shutdown(self) -> None:
-        self.scheduler.shutdown(timeout=5.0)
+        self.master.shutdown(timeout=5.0)
+        if self.introspection is not None:
+            self.introspection.close()
         self.reporter.out.close()
         service_state.close_all_connections()
 

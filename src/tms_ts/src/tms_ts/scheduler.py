@@ -6,12 +6,13 @@ robot (the original's worker slots were never freed). ROS-free.
 """
 from __future__ import annotations
 
+import contextlib
 import heapq
 import itertools
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +65,7 @@ class Scheduler:
         self._seq = itertools.count(1)
         self._ids = itertools.count(1)
         self._closed = False
+        self._held = 0
         self.keep_ended = 1000  # ended runs kept for get() / cancel() answers
 
     def new_run_id(self) -> int:
@@ -193,9 +195,24 @@ class Scheduler:
         for run in running:
             run.done.wait(timeout)
 
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Queue without starting anything until the block ends (a restart re-queues its
+        journalled runs all at once, so priority orders them, not re-queue order)."""
+        with self._lock:
+            self._held += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._held -= 1
+                robots = list(self._queues) if not self._held else []
+            for robot_id in robots:
+                self._dispatch(robot_id)
+
     def _dispatch(self, robot_id: int) -> None:
         with self._lock:
-            if robot_id in self._busy or not self._queues.get(robot_id):
+            if self._held or robot_id in self._busy or not self._queues.get(robot_id):
                 return
             _, _, run = heapq.heappop(self._queues[robot_id])
             self._busy[robot_id] = run

@@ -49,7 +49,8 @@ from rospy.impl.tcpros_base import TCPROSTransport, TransportInitError
 
 from tms_ts.smach_compat import smach
 
-__all__ = ["ServiceState", "SubtaskObserver", "close_all_connections", "pool_stats"]
+__all__ = ["ServiceState", "SubtaskObserver", "call_service", "close_all_connections",
+           "pool_stats"]
 
 _log = logging.getLogger("tms_ts.service_state")
 
@@ -706,3 +707,21 @@ class ServiceState(smach.State):
             text = response.message if self._has_message else ""
             return "aborted", text or f"service {name} returned result 0", response
         return "succeeded", "", response
+
+
+def _any_response(ud: Any, response: Any) -> str:
+    return "succeeded"
+
+
+def call_service(service_name: str, service_spec: type, request: Any, *,
+                 wait_timeout: float = 5.0, call_timeout: float = 10.0) -> Any:
+    """One call of a service through the same pool, bounds and error handling as a
+    ServiceState (an idle pooled connection skips the master lookup); returns the response
+    whatever it says, or raises RuntimeError with the reason (not advertised within
+    ``wait_timeout``, no answer within ``call_timeout``, connection or server errors)."""
+    state = ServiceState(service_name, service_spec, request=request, response_cb=_any_response,
+                         wait_timeout=wait_timeout, call_timeout=call_timeout)
+    state.execute(None)
+    if state.last_response is None:
+        raise RuntimeError(state.last_message or f"service {service_name} call failed")
+    return state.last_response

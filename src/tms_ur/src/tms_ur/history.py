@@ -1,0 +1,107 @@
+"""ROS-free parts of ``rosrun tms_ur history``: arguments and the tables of past runs.
+
+The runs come from the DB's journal (``tms_db/journal_read``) as dicts with the fields of
+``tms_msg_db/JournalRun`` and ``JournalEntry``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from datetime import datetime
+from typing import Any
+
+STATES = ("queued", "running", "succeeded", "aborted", "preempted", "unfinished")
+DEFAULT_LIMIT = 20
+MESSAGE_WIDTH = 60
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rosrun tms_ur history",
+        description="List past task runs from the journal in the ROS-TMS database, newest "
+                    "first; with --run, one run and its events.")
+    p.add_argument("--run", type=int, default=0, metavar="ID", help="show this run's events")
+    p.add_argument("--robot", type=int, default=0, metavar="ID", help="only this robot's runs")
+    p.add_argument("--state", choices=STATES, default="",
+                   help="only runs in this state (unfinished = queued or running)")
+    p.add_argument("--limit", type=int, default=DEFAULT_LIMIT, metavar="N",
+                   help=f"at most N runs (default {DEFAULT_LIMIT})")
+    p.add_argument("--json", action="store_true", help="print JSON lines instead of a table")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for the database (default 5)")
+    return p
+
+
+def check_args(args: argparse.Namespace) -> None:
+    if args.run < 0:
+        raise ValueError(f"--run {args.run}: run ids are positive")
+    if args.limit <= 0:
+        raise ValueError(f"--limit {args.limit}: give a positive number of runs")
+    if not 0 < args.timeout <= 3600:
+        raise ValueError(f"--timeout {args.timeout}: give seconds in (0, 3600]")
+
+
+def _when(iso: str) -> str:
+    if not iso:
+        return "-"
+    try:
+        return datetime.fromisoformat(iso).strftime("%Y-%m-%d %H:%M:%S")
+    except ValueError:
+        return iso[:19]
+
+
+def _duration(run: dict[str, Any]) -> str:
+    start, end = float(run.get("started_stamp") or 0), float(run.get("ended_stamp") or 0)
+    if start and end and end >= start:
+        return f"{end - start:.1f} s"
+    return "-"
+
+
+def _short(text: str, width: int = MESSAGE_WIDTH) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+def runs_table(runs: Sequence[dict[str, Any]]) -> str:
+    """One line per run: id, submitted, task, robot, state, duration (ROS time), message."""
+    if not runs:
+        return "no runs in the journal match"
+    rows = [("run", "submitted", "task", "robot", "state", "took", "message")]
+    for r in runs:
+        rows.append((str(r.get("run_id", "")), _when(r.get("submitted", "")),
+                     f"{r.get('task_id', '')} {r.get('task_name', '')}".strip(),
+                     str(r.get("robot_id", "")), str(r.get("state", "")), _duration(r),
+                     _short(r.get("message", ""))))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True))
+                     .rstrip() for row in rows)
+
+
+def run_details(run: dict[str, Any], events: Sequence[dict[str, Any]]) -> str:
+    """One run: its fields, its request, and every event in order."""
+    lines = [f"run {run.get('run_id')}: task {run.get('task_id')} {run.get('task_name', '')} "
+             f"on robot {run.get('robot_id')}, priority {run.get('priority', 0)}: "
+             f"{run.get('state')}" + (f" - {run['message']}" if run.get("message") else ""),
+             f"  submitted {_when(run.get('submitted', ''))}, started "
+             f"{_when(run.get('started', ''))}, ended {_when(run.get('ended', ''))}, took "
+             f"{_duration(run)} (ROS time)"]
+    try:
+        request = json.loads(run.get("request") or "{}")
+    except ValueError:
+        request = {}
+    cands = request.get("candidates") or []
+    if cands:
+        lines.append("  robot selection:")
+        for c in cands:
+            verdict = (f"cost {c.get('cost', 0):.1f} s = {c.get('waiting', 0):.1f} s waiting + "
+                       f"{c.get('duration', 0):.1f} s, {c.get('path_length', 0):.2f} m"
+                       if c.get("capable") else f"not capable: {c.get('message', '')}")
+            lines.append(f"    {c.get('robot_id')} {c.get('name', '')}: {verdict}")
+    lines.append("  events:")
+    for e in events:
+        what = e.get("event") or e.get("state") or ""
+        where = f" {e['label']}" if e.get("label") else ""
+        msg = f": {_short(e['message'], 100)}" if e.get("message") else ""
+        lines.append(f"    {float(e.get('stamp') or 0):10.3f}  {what}{where}{msg}")
+    return "\n".join(lines)
