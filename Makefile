@@ -39,6 +39,9 @@ test: setup
 bench: setup
 	$(ENV) python tests/bench/bench_ts.py
 	$(ENV) python tests/bench/bench_sim.py
+	$(ENV) python tests/bench/bench_bag.py
+	$(ENV) python tests/bench/bench_scale.py
+	$(ENV) python tests/bench/bench_cancel.py
 
 demo: setup
 	$(ENV) rosrun tms_bringup demo
