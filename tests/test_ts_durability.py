@@ -2,8 +2,9 @@
 tms_ts_master restarted with runs queued and running, ``rosrun tms_ur history``, cancel by
 robot, and the robot choice in the response.
 
-Real nodes (tms_db_manager and tms_ts_master as processes of their own, restarted for real);
-robot planning is the in-process doubles of rp_cmd, tms_rp/stop and tms_rp/estimate.
+Real nodes (tms_db_manager and tms_ts_master as processes of their own, restarted for real), on
+both DB engines (SQLite, and PostgreSQL as several hosts would share it); robot planning is the
+in-process doubles of rp_cmd, tms_rp/stop and tms_rp/estimate.
 """
 from __future__ import annotations
 
@@ -21,14 +22,26 @@ A, B = 2002, 2006
 CHIPSTAR, USER = 7001, 1001
 
 
-@pytest.fixture(scope="module")
-def db(rospy_node, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("durable")
-    proc = rosrun("tms_db", "tms_db_manager", params={"db_path": tmp / "db.sqlite"},
-                  log=tmp / "db.log")
-    rospy_node.wait_for_service("/tms_db/journal_read", timeout=20)
-    yield tmp
-    stop_process(proc)
+pytest_plugins = ["pgserver"]
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def db(request, rospy_node, tmp_path_factory):
+    """The DB node on either engine (PostgreSQL: Debian's server, started by the tests)."""
+    tmp = tmp_path_factory.mktemp(f"durable_{request.param}")
+    if request.param == "sqlite":
+        params = {"db_path": tmp / "db.sqlite"}
+    else:
+        server = request.getfixturevalue("pg_server")
+        params = {"db_url": server.create_database()}
+    proc = rosrun("tms_db", "tms_db_manager", params=params, log=tmp / "db.log")
+    try:
+        rospy_node.wait_for_service("/tms_db/journal_read", timeout=20)
+        yield tmp
+    finally:
+        stop_process(proc)
+        if request.param != "sqlite":
+            server.drop_database(params["db_url"])
 
 
 @pytest.fixture(scope="module")
