@@ -15,9 +15,21 @@ import pytest
 from tms_db.store import Store
 from tms_rp.commands import RobotPlanning, RpConfig
 from tms_rp.estimate import route_duration
-from tms_rp.goals import GoalError, resolve_move
+from tms_rp.goals import GoalError, facing_goal, resolve_move
 from tms_rp.grid_map import Disc, GridMap, MapError, Rect, load_room, room_from_data
-from tms_rp.handover import HANDOVER_OFFSET, MAX_FROM_PERSON, facing_pose, handover_candidates
+from tms_rp.handover import (
+    HANDOVER_OFFSET,
+    MAX_FROM_PERSON,
+    WAY_CLEAR,
+    WAY_NONE,
+    WAY_WAIT,
+    choose_spot,
+    facing_candidates,
+    facing_pose,
+    footprint_gap,
+    handover_candidates,
+    person_takes,
+)
 from tms_rp.ik import ArmIk, IkError, to_base, to_world
 from tms_rp.interfaces import IC, VICON, RcError, SimError
 from tms_rp.planner import Footprint, PlanError, Waypoint, astar, path_length, plan_route, wrap
@@ -1263,3 +1275,182 @@ def test_find_blocker_rules():
     assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [tight], 0.05, 1.5) is not None
     assert find_blocker((5.0, 1.2, 0.0), route, 1, fp, True, [tight], 0.05, 1.5,
                         planned) is None
+
+
+# ===================================================================== hand-over beside others
+
+
+def test_spot_with_nobody_near_is_the_old_choice():
+    """With no other robot, choose_spot takes what the person goal of 9001 takes (the first
+    free pose in front of the person), whatever the map blocks."""
+    person = (6.5, 1.0, PI)
+    blocks = [[], [(5.7, 1.0, 0.3)], [(5.7, 1.0, 0.3), (5.9, 0.6, 0.3), (5.9, 1.4, 0.2)],
+              [(6.0, 1.5, 0.5)], [(5.5, 0.8, 0.6)]]
+    for discs in blocks:
+        def free(p, discs=discs):
+            return all(math.dist(p[:2], d[:2]) > d[2] for d in discs)
+        spot = choose_spot(person, SMARTPAL5.length, SMARTPAL5.width, free,
+                           arm_reaches=lambda p: True, way=lambda p: WAY_CLEAR)
+        assert spot is not None and not spot.shifted and spot.way == WAY_CLEAR
+        assert spot.pose == facing_goal(person, free), discs
+    ideal = choose_spot(person, SMARTPAL5.length, SMARTPAL5.width, lambda p: True)
+    assert ideal.index == 0 and ideal.pose == pytest.approx(facing_pose(person))
+    assert choose_spot(person, 0.5, 0.6, lambda p: False) is None
+
+
+def test_spot_keeps_off_other_robots_and_their_goals():
+    person = (6.5, 1.0, PI)
+    ideal = facing_pose(person)
+    parked = Rect(*ideal, SMARTPAL5.length, SMARTPAL5.width, 2002, "smartpal5_1")
+    spot = choose_spot(person, KXP.length, KXP.width, lambda p: True, keep_off=[parked],
+                       gap=0.15)
+    assert spot.index > 0 and spot.near == ("smartpal5_1",)
+    assert footprint_gap(spot.pose, KXP.length, KXP.width, parked) >= 0.15
+    # beside the first robot: the nearest bearing that leaves the gap, facing the person
+    d = math.dist(spot.pose[:2], person[:2])
+    assert d == pytest.approx(0.8) and 30 <= abs(math.degrees(wrap(
+        math.atan2(spot.pose[1] - 1.0, spot.pose[0] - 6.5) - PI))) <= 90
+    assert wrap(math.atan2(1.0 - spot.pose[1], 6.5 - spot.pose[0]) - spot.pose[2]) == \
+        pytest.approx(0.0, abs=1e-9)
+    # the arm's reach and the way there decide among the free ones
+    far = choose_spot(person, KXP.length, KXP.width, lambda p: True,
+                      arm_reaches=lambda p: math.dist(p[:2], person[:2]) > 1.05)
+    assert math.dist(far.pose[:2], person[:2]) > 1.05
+    ways = {0: WAY_WAIT, 1: WAY_NONE}
+    order = list(facing_candidates(person))
+    spot = choose_spot(person, KXP.length, KXP.width, lambda p: True,
+                       way=lambda p: ways.get(order.index(p), WAY_CLEAR))
+    assert spot.index == 2 and spot.way == WAY_CLEAR  # a clear way beats waiting
+    spot = choose_spot(person, KXP.length, KXP.width, lambda p: True,
+                       way=lambda p: WAY_NONE if order.index(p) < 3 else WAY_WAIT)
+    assert spot.index == 3 and spot.way == WAY_WAIT  # waiting beats no way
+    spot = choose_spot(person, KXP.length, KXP.width, lambda p: True, way=lambda p: WAY_NONE)
+    assert spot.index == 0 and spot.way == WAY_NONE  # the planner cannot tell: the first
+    with pytest.raises(ValueError, match="answered 'maybe'"):
+        choose_spot(person, KXP.length, KXP.width, lambda p: True, way=lambda p: "maybe")
+
+
+def test_handover_points_the_person_can_take():
+    person = (6.5, 1.0, PI)
+    front = facing_pose(person)
+    for height in (1.0, 0.8):  # in front of them the same points (the lowest last ones go)
+        plain = list(handover_candidates(front, person[:2], height))
+        kept = list(handover_candidates(front, person[:2], height, taker=person))
+        assert kept[:72] == plain[:72] and set(kept) <= set(plain)  # dz 0 .. -0.2: all
+    side = facing_pose(person, 0.8, math.radians(90))
+    kept = list(handover_candidates(side, person[:2], 0.8, taker=person))
+    assert kept and len(kept) < len(list(handover_candidates(side, person[:2], 0.8)))
+    assert all(person_takes(p, person) for p in kept)
+    assert not person_takes((6.5, 1.55, 0.7), person)  # beside them, low: out of their reach
+
+
+def give_rp(room, poses, speeds=None, **cfg):
+    """traffic_rp with the user at (6.5, 1.0, pi) (scenario both_fetch) and each robot holding
+    an object (SmartPal V the chipstar 7001, KXP the green one 7003)."""
+    rp, db, fleet, bots, logs, plans = traffic_rp(room, poses, speeds, **cfg)
+    db.put(1001, VICON, x=6.5, y=1.0, z=1.6, ry=PI, place=5001)
+    for rid, oid, name in ((2002, 7001, "chipstar_red"), (2006, 7003, "chipstar_green")):
+        if rid in poses:
+            db.write([{"id": oid, "x": poses[rid][0], "y": poses[rid][1], "z": 0.9,
+                       "place": rid, "state": 2, "name": name}])
+    return rp, db, fleet, bots, logs, plans
+
+
+def assert_handed_over(db, bots, rid, oid):
+    rec = db.current(oid)
+    assert (rec["place"], rec["state"]) == (1001, 1)
+    assert person_takes((rec["x"], rec["y"], rec["z"]), (6.5, 1.0, PI))
+    x, y, th = bots[rid].p
+    assert 0.65 <= math.dist((x, y), (6.5, 1.0)) <= 1.25
+    assert abs(wrap(math.atan2(1.0 - y, 6.5 - x) - th)) <= math.radians(4)  # facing them
+
+
+def test_two_robots_give_at_once_each_at_a_spot_of_its_own(room):
+    """Both robots hand over to the one person at the same time (SmartPal V from the shelf,
+    KXP from the small table): one takes the spot in front of the person, the other one
+    beside it, keeping the hand-over gap; neither waits for the other."""
+    rp, db, fleet, bots, logs, _ = give_rp(
+        room, {2002: (4.9, 1.65, PI), 2006: (6.7, 1.9, PI / 2)}, block_timeout=10.0)
+    t1, b1 = run_in_thread(rp.execute, 9003, 2002, [1001])
+    t2, b2 = run_in_thread(rp.execute, 9003, 2006, [1001])
+    t1.join(60)
+    t2.join(60)
+    assert b1["out"].result == 1, b1["out"].message
+    assert b2["out"].result == 1, b2["out"].message
+    assert_handed_over(db, bots, 2002, 7001)
+    assert_handed_over(db, bots, 2006, 7003)
+    sp, kxp = bots[2002].p, bots[2006].p
+    ideal = (5.7, 1.0)
+    assert min(math.dist(sp[:2], ideal), math.dist(kxp[:2], ideal)) < 0.03
+    gap = footprint_gap(sp, SMARTPAL5.length, SMARTPAL5.width,
+                        Rect(*kxp, KXP.length, KXP.width))
+    assert gap >= 0.15 - 0.03, gap  # the spot's gap, less the final approach's tolerance
+    assert fleet.min_gap > 0.0, fleet.min_gap
+    assert not any("in the way" in m or "blocked" in m for m in logs), logs
+    assert sum("hand-over spot" in m for m in logs) == 1, logs  # the second one moved aside
+
+
+def test_give_beside_a_robot_parked_in_front_of_the_person(room):
+    rp, db, fleet, bots, logs, _ = give_rp(room, {2002: (5.7, 1.0, 0.0),
+                                                 2006: (6.7, 1.9, PI / 2)})
+    out = rp.execute(9003, 2006, [1001])
+    assert out.result == 1, out.message
+    assert_handed_over(db, bots, 2006, 7003)
+    parked = Rect(5.7, 1.0, 0.0, SMARTPAL5.length, SMARTPAL5.width)
+    assert footprint_gap(bots[2006].p, KXP.length, KXP.width, parked) >= 0.12
+    assert any("nearer ones too close to smartpal5_1" in m for m in logs), logs
+    assert fleet.min_gap > 0.0 and bots[2006].stops == 0
+
+
+def test_give_keeps_off_where_another_robot_is_heading(room):
+    """KXP drives to the pose in front of the person while SmartPal V starts a give: with
+    only the robots' current poses, SmartPal V would head there too; it hands over beside."""
+    goal = (5.75, 1.0, 0.0)
+    rp, db, fleet, bots, logs, _ = give_rp(
+        room, {2006: (4.8, 0.55, 0.0), 2002: (4.9, 1.65, PI)}, {2006: 0.25, 2002: 1.0},
+        block_timeout=10.0)
+    t1, b1 = run_in_thread(rp.execute, 9001, 2006, [-1, *goal])
+    wait_moving(bots[2006])
+    assert math.dist(bots[2006].p[:2], goal[:2]) > 0.5  # far from its goal yet
+    out = rp.execute(9003, 2002, [1001])
+    t1.join(60)
+    assert b1["out"].result == 1, b1["out"].message
+    assert out.result == 1, out.message
+    assert_handed_over(db, bots, 2002, 7001)
+    assert math.dist(bots[2006].p[:2], goal[:2]) < 0.03
+    heading = Rect(*goal, KXP.length, KXP.width)
+    assert footprint_gap(bots[2002].p, SMARTPAL5.length, SMARTPAL5.width, heading) >= 0.12
+    assert fleet.min_gap > 0.0, fleet.min_gap
+    assert any("too close to kxp" in m for m in logs), logs
+
+
+def test_kxp_gives_beside_smartpal_in_the_simulated_room(room):
+    """Scenario both_fetch against the simulator's physics: SmartPal V stands in front of the
+    person; KXP fetches the green chipstar and hands it over beside SmartPal V: no part of KXP
+    touches the person, the other robot or the room on the way, and the arm keeps one IK
+    branch next to the person (no joint turns more than 1 rad between two hand-line poses)."""
+    sim = SimRoom("both_fetch")
+    try:
+        rcs = {p.id: SimRc(sim, p) for p in PROFILES.values()}
+        rcs[2002]._goto(5.7, 1.0, 0.0)  # parked where a hand-over to the person starts
+        arm_calls: list[dict] = []
+        real_arm = rcs[2006].arm
+        rcs[2006].arm = lambda joints: (arm_calls.append(dict(joints)), real_arm(joints))
+        rp = RobotPlanning(room, sim.db, rcs, sim, FakeClock(), shared_ik, RpConfig())
+        for cmd, arg in ((9001, 7003), (9002, 7003)):
+            out = rp.execute(cmd, 2006, [arg])
+            assert out.result == 1, (cmd, out.message)
+        before = len(arm_calls)
+        out = rp.execute(9003, 2006, [1001])
+        assert out.result == 1, out.message
+        assert sim.touches == []
+        assert sim.w.blocked_steps("kxp") == 0
+        assert sim.w.holder("chipstar_green") == "person_1"
+        x, y, _ = sim.w.base_pose("kxp")
+        assert math.dist((x, y), (5.7, 1.0)) > 0.5  # not in front: beside SmartPal V
+        give = arm_calls[before:]
+        steps = [max(abs(b[j] - a[j]) for j in a) for a, b in zip(give[1:], give[2:],
+                                                                     strict=False)]
+        assert steps and max(steps) < 1.0, steps
+    finally:
+        sim.w.close()

@@ -15,7 +15,10 @@ robot follows a route, a watcher checks the way ahead against the other robots' 
 (:mod:`tms_rp.traffic`): when one is in the way the robot stops, waits or replans, and gives up
 after ``block_timeout``. Deadlock rule: of two robots in each other's way the one with the
 higher id yields (replans around the other at once); the lower id waits ``yield_wait`` for the
-way to clear before it replans too.
+way to clear before it replans too. A give picks its hand-over spot with the other robots in view
+(:func:`tms_rp.handover.choose_spot`: away from where they stand and where their moves are
+heading, the spot claimed as it is chosen), so two robots giving to one person stand side by
+side instead of waiting for each other.
 """
 from __future__ import annotations
 
@@ -29,9 +32,24 @@ from dataclasses import dataclass, field
 
 from tms_db.store import DbError
 from tms_rp.estimate import Estimate, Estimator
-from tms_rp.goals import Goal, GoalError, entity_id, label, object_furniture, resolve_move
+from tms_rp.goals import (
+    Goal,
+    GoalError,
+    entity_id,
+    label,
+    object_furniture,
+    pose_of,
+    resolve_move,
+)
 from tms_rp.grid_map import Disc, GridMap, MapError, Rect, Room, Shape
-from tms_rp.handover import handover_candidates
+from tms_rp.handover import (
+    HANDOVER_GAP,
+    WAY_CLEAR,
+    WAY_NONE,
+    WAY_WAIT,
+    choose_spot,
+    handover_candidates,
+)
 from tms_rp.ik import ArmIk, IkError, IkSolution, to_base, to_world
 from tms_rp.interfaces import (
     VICON,
@@ -142,6 +160,9 @@ class RpConfig:
     yield_wait: float = 2.0  # the robot with the lower id waits this long for the way to clear
     replan_every: float = 0.5  # while no way around the robots in the way exists
     block_timeout: float = 30.0  # blocked this long: the move fails
+    # give (tms_rp.handover.choose_spot)
+    handover_gap: float = HANDOVER_GAP  # m a hand-over spot keeps from other robots and goals
+    reach_points: int = 12  # hand-over points tried per spot when checking the arm's reach
 
 
 @dataclass
@@ -211,6 +232,10 @@ class RobotPlanning:
         self._grids: dict[tuple, GridMap] = {}  # per robot and obstacles (a few recent ones)
         self._routes: dict[tuple, Route | PlanError] = {}  # per grid, start and goal
         self._grid_lock = threading.Lock()
+        # where each robot's running move is heading (hand-over spots claimed before the move)
+        self._heading: dict[int, tuple[float, float, float]] = {}
+        self._spot_lock = threading.Lock()  # choosing a hand-over spot and claiming it: atomic
+        self._reach: dict[tuple, bool] = {}  # arm reach per robot and base-frame target
         for rid, prof in self._profiles.items():
             rng = random.Random(self.config.seed * 100003 + rid)
             self._robots[rid] = _Robot(prof, controllers.get(rid), rng=rng)
@@ -603,7 +628,18 @@ class RobotPlanning:
         """Plan from the DB pose to ``goal`` around everything where it is now, follow the
         route through RC while watching the way ahead (other robots in it: stop, wait or
         replan, see the module doc), then correct on the DB pose until within the tolerances.
-        Returns the final DB pose. (``grid``: unused, the route is planned on a fresh one.)"""
+        Returns the final DB pose. (``grid``: unused, the route is planned on a fresh one.)
+        While it runs, ``goal`` is where the robot is heading: other robots' hand-over spots
+        keep off it."""
+        with self._spot_lock:
+            self._heading[robot.profile.id] = goal.pose
+        try:
+            return self._move_to(robot, goal)
+        finally:
+            with self._spot_lock:
+                self._heading.pop(robot.profile.id, None)
+
+    def _move_to(self, robot: _Robot, goal: Goal) -> tuple[float, float, float]:
         prof = robot.profile
         start = self._settled_pose(robot)
         route, grid, planned = self._plan(robot, start, goal)
@@ -986,14 +1022,21 @@ class RobotPlanning:
             raise RpError(f"unknown person id {uid}: not in the DB's ID table")
         oid = self._held_object(robot)
         odefn = self.db.definition(oid) or {}
-        grid = self.grid_for(robot)
-        goal = resolve_move([uid], prof, self.db, self.stand_free(robot, grid))
-        base = self.move_to(robot, goal, grid)
+        ik = self._ik(robot)
+        arm = ik.last  # where the arm is: its last solution (after a grasp, the carry pose)
+        try:
+            with self._spot_lock:  # chosen and claimed at once: no two robots pick one spot
+                goal = self.handover_goal(robot, uid, pdefn)
+                self._heading[prof.id] = goal.pose
+            base = self.move_to(robot, goal)
+        finally:
+            with self._spot_lock:
+                self._heading.pop(prof.id, None)
         person_rec = self.db.current(uid, VICON) or self.db.current(uid)
         if person_rec is None:
             raise RpError(f"no pose of person {label(pdefn, uid)} in the DB")
-        person_xy = (float(person_rec["x"]), float(person_rec["y"]))
-        ik = self._ik(robot)
+        person = (float(person_rec["x"]), float(person_rec["y"]), float(person_rec["ry"]))
+        person_xy = person[:2]
         chosen = None
         best = math.inf
         # the hand points at the person, level (the wrist stays on the robot's side)
@@ -1002,8 +1045,13 @@ class RobotPlanning:
         axis_w = (bx / n, by / n, 0.0)
         c, s = math.cos(base[2]), math.sin(base[2])
         axis = (c * axis_w[0] + s * axis_w[1], -s * axis_w[0] + c * axis_w[1], 0.0)
-        for point in handover_candidates(base, person_xy, prof.handover_height):
-            sol = ik.solve(to_base(base, point), approach=axis, level=True, restarts=2)
+        seed: dict[str, float] | None = arm  # the first try from where the arm is, the next
+        # ones from the try before (the spot's reach check solved in between)
+        for point in handover_candidates(base, person_xy, prof.handover_height, taker=person,
+                                         hand=self.room.person_hand):
+            sol = ik.solve(to_base(base, point), seed=seed, approach=axis, level=True,
+                           restarts=2)
+            seed = None
             if sol.ok:
                 chosen = (point, sol)
                 break
@@ -1011,21 +1059,180 @@ class RobotPlanning:
         if chosen is None:
             raise RpError(f"no hand-over point in front of person {label(pdefn, uid)} is "
                           f"reachable for {prof.name}'s arm (closest miss {best * 100:.1f} cm)")
-        point, _ = chosen
+        point, final = chosen
         carry = to_world(base, robot.profile.carry_point)
-        there = self._line(robot, base, carry, point, "the hand-over point", axis_w, coarse=True)
-        for sol in there:
-            ctl.arm(sol.joints)
+        # from the carry point (on the hand-over pose's IK branch) straight to the hand-over
+        # point, and back the same way: the same arm poses in reverse, nothing new near them
+        path = self._hand_path(robot, base, final, carry, point, "the hand-over point", axis_w)
+        for joints in path:
+            ctl.arm(joints)
         self.sim.detach(str(odefn.get("name") or ""), str(pdefn.get("name") or ""))
         robot.held = None
         ctl.gripper(True)
-        for sol in self._line(robot, base, point, carry, "the carry point", axis_w, coarse=True):
-            ctl.arm(sol.joints)
+        for joints in reversed(path[:-1]):
+            ctl.arm(joints)
         self.db.write([{"id": oid, "x": point[0], "y": point[1], "z": point[2], "place": uid,
                         "state": 1, "name": str(odefn.get("name") or "")}])
         self.log(f"give {prof.name}: handed {label(odefn, oid)} to {label(pdefn, uid)} at "
                  f"({point[0]:.3f}, {point[1]:.3f}, {point[2]:.3f})")
         return list(point)
+
+    def handover_goal(self, robot: _Robot, uid: int, pdefn: Record | None = None) -> Goal:
+        """Where ``robot`` stands to hand an object to person ``uid``: the spot rule of
+        :func:`tms_rp.handover.choose_spot` over the map, the other robots where they stand
+        now (the freshest poses) and where their moves are heading, this robot's arm reach
+        and its way there. GoalError if no pose around the person is free."""
+        prof = robot.profile
+        cfg = self.config
+        pdefn = pdefn if pdefn is not None else self.db.definition(uid)
+        person, _ = pose_of(self.db, uid, "person")
+        scene = self.scene(robot)
+        grid = self.grid_for(robot, scene=scene)
+        heading: dict[int, tuple[float, float, float]] = {}
+        goals: list[Rect] = []
+        for rid, pose in self._heading.items():
+            other = self._profiles.get(rid)
+            if rid != prof.id and other is not None:
+                heading[rid] = pose
+                goals.append(Rect(*pose, other.length, other.width, rid, other.name))
+        start = self.robot_pose(robot)
+        own_way: dict[int, bool] = {}  # per robot heading somewhere: a way without this one
+        spot = choose_spot(
+            person, prof.length, prof.width, self.stand_free(robot, grid),
+            keep_off=[*scene.robots, *goals], gap=cfg.handover_gap,
+            arm_reaches=lambda pose: self._arm_reaches(robot, pose, person),
+            way=lambda pose: self._way_to_spot(robot, start, pose, scene, heading, goals,
+                                               own_way))
+        what = f"person {label(pdefn, uid)}"
+        if spot is None:
+            raise GoalError(f"no free pose in front of {what} at ({person[0]:.2f}, "
+                            f"{person[1]:.2f}) within reach of a hand-over")
+        if spot.index or spot.way != WAY_CLEAR:
+            by = f", nearer ones too close to {', '.join(spot.near)}" if spot.near else ""
+            self.log(f"give {prof.name}: hand-over spot ({spot.pose[0]:.3f}, "
+                     f"{spot.pose[1]:.3f}, {spot.pose[2]:.3f}), candidate {spot.index} around "
+                     f"{what}{by}; way there: {spot.way}")
+        return Goal(*spot.pose, f"pose in front of {what}")
+
+    def _arm_reaches(self, robot: _Robot, stand: tuple[float, float, float],
+                     person: tuple[float, float, float]) -> bool:
+        """Whether the arm reaches one of the first ``reach_points`` hand-over points the person
+        can take from ``stand`` (facing the person). The answer depends only on the point in
+        the base frame: cached per robot and base-frame target. No random restarts (they would
+        change the IK's later results)."""
+        prof = robot.profile
+        ik = self._ik(robot)
+        points = handover_candidates(stand, person[:2], prof.handover_height, taker=person,
+                                     hand=self.room.person_hand)
+        for i, point in enumerate(points):
+            if i >= self.config.reach_points:
+                break
+            target = to_base(stand, point)
+            key = (prof.id, *(round(v, 3) for v in target))
+            ok = self._reach.get(key)
+            if ok is None:
+                ok = ik.solve(target, approach=(1.0, 0.0, 0.0), level=True, restarts=0).ok
+                self._reach[key] = ok
+            if ok:
+                return True
+        return False
+
+    def _has_way(self, prof: RobotProfile, start: tuple[float, float, float],
+                 goal: tuple[float, float, float], shapes: Sequence[Shape]) -> bool:
+        """Whether the planner finds a route for ``prof`` from ``start`` to ``goal`` among the
+        room and ``shapes`` (a fresh grid: these checks do not evict the cached ones)."""
+        fp = Footprint(prof.length, prof.width, prof.margin)
+        with self._init_lock:
+            if self._base is None:
+                self._base = self.room.grid(0.0, skip=self.room.movable)
+        try:
+            plan_route(fp.grid(self._base.with_shapes(list(shapes))), start, goal, fp,
+                       prof.holonomic)
+        except PlanError:
+            return False
+        return True
+
+    def _way_to_spot(self, robot: _Robot, start: tuple[float, float, float],
+                     pose: tuple[float, float, float], scene: Scene,
+                     heading: Mapping[int, tuple[float, float, float]], goals: Sequence[Rect],
+                     own_way: dict[int, bool]) -> str:
+        """WAY_CLEAR if the robot has a way to ``pose`` now (around the other robots where they
+        stand and where they are heading), WAY_WAIT if only once the robots standing in the way
+        have moved on, else WAY_NONE; WAY_NONE too if standing at ``pose`` would cut another
+        robot off from where it is heading."""
+        prof = robot.profile
+        others, now = list(scene.others), list(scene.robots)
+        if self._has_way(prof, start, pose, [*others, *now, *goals]):
+            verdict = WAY_CLEAR
+        elif self._has_way(prof, start, pose, [*others, *goals]):
+            verdict = WAY_WAIT
+        else:
+            return WAY_NONE
+        me = Rect(*pose, prof.length, prof.width, prof.id, prof.name)
+        for rid, goal in heading.items():
+            other, at = self._profiles[rid], self.poses.pose(rid)
+            if at is None:
+                continue
+            rest = [*others, *(r for r in now if r.id != rid)]
+            if rid not in own_way:
+                own_way[rid] = self._has_way(other, at, goal, rest)
+            if own_way[rid] and not self._has_way(other, at, goal, [*rest, me]):
+                return WAY_NONE
+        return verdict
+
+    def _hand_path(self, robot: _Robot, base: Sequence[float], final: IkSolution,
+                   p0: Sequence[float], p1: Sequence[float], what: str,
+                   axis_w: Sequence[float]) -> list[dict[str, float]]:
+        """Arm poses along the straight line p0 -> p1 (both included, coarse steps), ending at
+        p1, on one IK branch: from an anchor solution every other point is solved locally
+        from its neighbour (the profile's line-locked joints held; the position alone if the
+        hand's pointing cannot be kept), so the arm does not switch branches on the way (a
+        switch for a better hand orientation swings the arm through the space next to the
+        person). Anchors tried: ``final`` (the solution at p1), then fresh solutions at the
+        points from p1 back to p0. If none keeps one branch (joint limits), the path from
+        ``final`` with a fresh solution wherever it breaks."""
+        ik = self._ik(robot)
+        c, s = math.cos(base[2]), math.sin(base[2])
+        axis = (c * axis_w[0] + s * axis_w[1], -s * axis_w[0] + c * axis_w[1], axis_w[2])
+        level = robot.profile.hand_y_sign
+        n = max(1, int(math.ceil(math.dist(p0, p1) / (self.config.line_step * 2.5))))
+        points = [tuple(a + (b - a) * k / n for a, b in zip(p0, p1, strict=True))
+                  for k in range(n + 1)]
+
+        def local(p: Sequence[float], prev: Mapping[str, float]) -> IkSolution:
+            target = to_base(base, p)
+            fixed = {j: prev[j] for j in robot.profile.line_locked if j in prev}
+            sol = ik.solve(target, seed=prev, approach=axis, level=level, restarts=0,
+                           fixed=fixed or None)
+            if not sol.ok and fixed:
+                sol = ik.solve(target, seed=prev, approach=axis, level=level, restarts=0)
+            if not sol.ok:
+                sol = ik.solve(target, seed=prev, restarts=0)
+            return sol
+
+        def outward(k: int, anchor: IkSolution, patch: bool = False
+                    ) -> list[dict[str, float]] | None:
+            """The path through ``anchor`` at point k; None where a local step fails (with
+            ``patch``: a fresh solution there instead)."""
+            poses: dict[int, dict[str, float]] = {k: dict(anchor.joints)}
+            for order in (range(k - 1, -1, -1), range(k + 1, n + 1)):
+                prev = anchor.joints
+                for i in order:
+                    sol = local(points[i], prev)
+                    if not sol.ok:
+                        if not patch:
+                            return None
+                        sol = self._solve(robot, points[i], base, what, axis_w)
+                    poses[i] = dict(sol.joints)
+                    prev = sol.joints
+            return [poses[i] for i in range(n + 1)]
+
+        path = outward(n, final)
+        for k in range(n - 1, -1, -1):
+            if path is not None:
+                return path
+            path = outward(k, self._solve(robot, points[k], base, what, axis_w))
+        return path if path is not None else outward(n, final, patch=True)  # type: ignore
 
     # ----------------------------------------------------------------- teardown
 
