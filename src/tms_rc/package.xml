@@ -13,4 +13,5 @@
   <depend>rosgraph_msgs</depend>
   <depend>tms_msg_rc</depend>
   <depend>tms_msg_sim</depend>
+  <exec_depend>tms_sim</exec_depend>  <!-- base_controller reads the scenario -->
 </package>

@@ -1,4 +1,5 @@
-"""Thin rospy adapters: the SmartPal V and KXP controller nodes over the simulator bridge.
+"""Thin rospy adapters: the SmartPal V, KXP and fleet-base controller nodes over the simulator
+bridge.
 
 Each node commands its robot only through ``/R/cmd_vel`` and ``/tms_sim/set_joint_targets`` and
 reads ``/R/odom`` and ``/R/joint_states``. rospy serves every service connection in a thread of
@@ -13,6 +14,8 @@ Parameters (private; times in sim seconds unless marked wall):
   ~gripper_speed 0.5, ~urdf (path of the robot's URDF for joint limits; default: the
   ``<robot>/robot_description`` parameter, else sim_worlds/robots/<model>.urdf of the workspace),
   KXP: ~gripper_open, ~gripper_closed (default: the URDF limits of katana_gripper_joint).
+base_controller (one process for many bases): ~scenario (its robots without hands), ~robots
+  (names, instead), the base parameters above (~max_lin 0.5, ~max_ang 1.0 by default).
 """
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ from tms_rc.robots import (
     UNIT_GRIPPER_R,
     UNIT_NAMES,
     Kxp,
+    PmoveBase,
     SmartPal5,
 )
 
@@ -106,11 +110,13 @@ class SimLink:
         self._pub = rospy.Publisher(f"/{robot}/cmd_vel", Twist, queue_size=5, tcp_nodelay=True)
 
     def listen(self) -> None:
-        """Subscribe once the base and groups are attached (queue 1: only the newest counts)."""
+        """Subscribe once the base and groups are attached (queue 1: only the newest counts);
+        a bare base (no joint groups) does not listen to joint states."""
         rospy.Subscriber(f"/{self.robot}/odom", Odometry, self._on_odom, queue_size=1,
                          tcp_nodelay=True)
-        rospy.Subscriber(f"/{self.robot}/joint_states", JointState, self._on_joints,
-                         queue_size=1, tcp_nodelay=True)
+        if self.groups:
+            rospy.Subscriber(f"/{self.robot}/joint_states", JointState, self._on_joints,
+                             queue_size=1, tcp_nodelay=True)
 
     def send_twist(self, tw: Twist2D) -> None:
         msg = Twist()
@@ -174,8 +180,8 @@ def load_limits(robot: str, model: str) -> dict[str, JointLimit]:
     return limits
 
 
-def _common(robot: str, holonomic: bool, defaults: BaseLimits
-            ) -> tuple[SimLink, BaseController, Supervision, dict, dict[str, JointLimit]]:
+def _base_params(defaults: BaseLimits) -> tuple[Supervision, BaseLimits]:
+    """The supervision and base limits from the node's parameters."""
     sup = Supervision(motion_timeout=_num("motion_timeout", 60.0),
                       pause_timeout=_num("pause_timeout", 60.0),
                       stall_time=_num("stall_time", 2.0),
@@ -186,6 +192,12 @@ def _common(robot: str, holonomic: bool, defaults: BaseLimits
                         acc_ang=_num("acc_ang", defaults.acc_ang),
                         pos_tol=_num("pos_tolerance", defaults.pos_tol),
                         ang_tol=_num("ang_tolerance", defaults.ang_tol))
+    return sup, limits
+
+
+def _common(robot: str, holonomic: bool, defaults: BaseLimits
+            ) -> tuple[SimLink, BaseController, Supervision, dict, dict[str, JointLimit]]:
+    sup, limits = _base_params(defaults)
     link = SimLink(robot, _num("call_timeout", 5.0))
     base = BaseController(f"{robot} base", link.send_twist, holonomic, limits, sup)
     link.base = base
@@ -294,4 +306,91 @@ def run_kxp() -> None:
     rospy.Service(f"/{robot}/tms_rc_katana", tms_rc_katana, handle_katana)
     rospy.on_shutdown(lambda: _on_shutdown(base, link.groups))
     rospy.loginfo("kxp_controller: serving /%s/tms_rc_pmove and /%s/tms_rc_katana", robot, robot)
+    rospy.spin()
+
+
+def base_robots(robots_param: object, scenario: str) -> list[tuple[str, bool]]:
+    """(name, holonomic) of the bases to serve: ``~robots`` (a list of names or a comma-separated
+    string) if given, else every robot of ``scenario`` without hands (a bare mobile base); their
+    drives from the scenario's world. ConfigError naming what is wrong."""
+    from tms_sim.spec import SpecError, load_scenario, load_world
+
+    if not scenario:
+        raise ConfigError("parameter ~scenario is empty: name the scenario whose bases to serve")
+    try:
+        sc = load_scenario(scenario)
+        world = load_world(sc.world)
+    except SpecError as exc:
+        raise ConfigError(f"parameter ~scenario: {exc}") from None
+    if robots_param in (None, "", []):
+        names = [n for n in sc.robots if not world.robot_named(n).hands]
+        if not names:
+            raise ConfigError(f"scenario {sc.name} has no bare mobile base (a robot without "
+                              "hands): name the robots in ~robots")
+    else:
+        if isinstance(robots_param, str):
+            names = [n.strip() for n in robots_param.split(",") if n.strip()]
+        elif isinstance(robots_param, list) and all(isinstance(n, str) for n in robots_param):
+            names = list(robots_param)
+        else:
+            raise ConfigError(f"parameter ~robots = {robots_param!r} must be a list of robot "
+                              "names or a comma-separated string")
+        unknown = [n for n in names if n not in sc.robots]
+        if unknown:
+            raise ConfigError(f"parameter ~robots: {', '.join(unknown)} not in scenario "
+                              f"{sc.name} (robots: {', '.join(sc.robots)})")
+    return [(n, world.robot_named(n).drive == "holonomic") for n in names]
+
+
+def run_bases() -> None:
+    """Node base_controller: one process serving /<robot>/tms_rc_pmove for every base of
+    ~scenario (or of ~robots), each closed loop on its own odometry."""
+    rospy.init_node("base_controller")
+    try:
+        robots = base_robots(rospy.get_param("~robots", ""),
+                             str(rospy.get_param("~scenario", "")))
+        sup, limits = _base_params(BaseLimits(max_lin=0.5, max_ang=1.0))
+        call_timeout = _num("call_timeout", 5.0)
+    except ConfigError as exc:
+        rospy.logfatal("base_controller: %s", exc)
+        sys.exit(2)
+    controllers: dict[str, PmoveBase] = {}
+    bases: list[BaseController] = []
+    for name, holonomic in robots:
+        link = SimLink(name, call_timeout)
+        base = BaseController(f"{name} base", link.send_twist, holonomic, limits, sup)
+        link.base = base
+        link.listen()
+        controllers[name] = PmoveBase(base)
+        bases.append(base)
+
+    def serve(name: str):
+        ctl = controllers[name]
+
+        def handle(req):
+            if req.command != 6:
+                rospy.logdebug("%s tms_rc_pmove %d pdist %.4f pangle %.4f", name, req.command,
+                               req.pdist, req.pangle)
+            try:
+                success, message = ctl.pmove(int(req.command), float(req.pdist),
+                                             float(req.pangle), float(req.w_x), float(req.w_y),
+                                             float(req.w_th))
+            except Exception as exc:  # never a traceback to the caller
+                success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
+            if not success:
+                rospy.logwarn("%s tms_rc_pmove %d: %s", name, req.command, message)
+            return tms_rc_pmoveResponse(success=success, message=message)
+
+        return handle
+
+    for name in controllers:
+        rospy.Service(f"/{name}/tms_rc_pmove", tms_rc_pmove, serve(name))
+
+    def shutdown() -> None:
+        for base in bases:
+            base.stop("the controller is shutting down")
+
+    rospy.on_shutdown(shutdown)
+    rospy.loginfo("base_controller: serving tms_rc_pmove for %d bases: %s", len(controllers),
+                  ", ".join(controllers))
     rospy.spin()

@@ -1,7 +1,8 @@
-"""The two controllers' command schemes over the base and joint cores (ROS-free).
+"""The controllers' command schemes over the base and joint cores (ROS-free).
 
 :class:`SmartPal5` serves the original's ``rc_robot_control`` unit/cmd scheme; :class:`Kxp`
-serves ``tms_rc_pmove`` (base) and ``tms_rc_katana`` (arm, gripper). Both return plain tuples
+serves ``tms_rc_pmove`` (base) and ``tms_rc_katana`` (arm, gripper); :class:`PmoveBase` serves
+``tms_rc_pmove`` alone (a bare mobile base, the fleet's). They return plain tuples
 that the nodes copy into the service responses; every failure is result 0 with a message.
 """
 from __future__ import annotations
@@ -14,8 +15,8 @@ from tms_rc.joints import JointGroup
 from tms_rc.motion import BaseController, Drive, GoRelative, GoTo, Outcome, Pose2D, Turn
 
 __all__ = [
-    "KATANA_ARM", "KATANA_GRIPPER", "Kxp", "SMARTPAL_UNITS", "SmartPal5", "UNIT_NAMES",
-    "format_pose",
+    "KATANA_ARM", "KATANA_GRIPPER", "Kxp", "PmoveBase", "SMARTPAL_UNITS", "SmartPal5",
+    "UNIT_NAMES", "format_pose",
 ]
 
 # rc_robot_control units and commands (tms_msg_rc/rc_robot_control.srv)
@@ -177,16 +178,12 @@ class SmartPal5:
         return _reply(g.run(targets, speed, stall_ok=closing))
 
 
-class Kxp:
-    """tms_rc_pmove (differential base) and tms_rc_katana (5-DOF arm, gripper) for KXP."""
+class PmoveBase:
+    """tms_rc_pmove for a mobile base: drive straight, turn in place, stop, pause, resume, get
+    pose. KXP's base and the fleet's generic bases."""
 
-    def __init__(self, base: BaseController, arm: JointGroup, gripper: JointGroup,
-                 gripper_open: float, gripper_closed: float) -> None:
+    def __init__(self, base: BaseController) -> None:
         self.base = base
-        self.arm = arm
-        self.gripper = gripper
-        self.gripper_open = float(gripper_open)
-        self.gripper_closed = float(gripper_closed)
 
     def pmove(self, command: int, pdist: float, pangle: float, w_x: float = 0.0,
               w_y: float = 0.0, w_th: float = 0.0) -> tuple[int, str]:
@@ -222,6 +219,18 @@ class Kxp:
                 return 0, str(exc)
         return 0, (f"unknown pmove command {command} (1 drive, 2 turn, 3 stop, 4 pause, "
                    "5 resume, 6 get pose)")
+
+
+class Kxp(PmoveBase):
+    """tms_rc_pmove (differential base) and tms_rc_katana (5-DOF arm, gripper) for KXP."""
+
+    def __init__(self, base: BaseController, arm: JointGroup, gripper: JointGroup,
+                 gripper_open: float, gripper_closed: float) -> None:
+        super().__init__(base)
+        self.arm = arm
+        self.gripper = gripper
+        self.gripper_open = float(gripper_open)
+        self.gripper_closed = float(gripper_closed)
 
     def katana(self, command: int, joints: Sequence[float], speed: float = 0.0) -> Reply:
         """One tms_rc_katana request -> (result, val, message)."""

@@ -5,11 +5,15 @@
 The interfaces of :mod:`tms_rp.interfaces` over ROS: the DB through ``tms_db_reader`` (reads)
 and ``tms_db_data`` (writes, confirmed by reading back), SmartPal V through
 ``/<robot>/rc_robot_control``, KXP through ``/<robot>/tms_rc_pmove`` and
-``/<robot>/tms_rc_katana``, the simulator's ``/tms_sim/attach`` and ``/tms_sim/detach``, time
+``/<robot>/tms_rc_katana``, the fleet's generic bases through ``/<robot>/tms_rc_pmove``
+(tms_rc's base_controller), the simulator's ``/tms_sim/attach`` and ``/tms_sim/detach``, time
 from rospy (sim time under the simulator), and the robots' poses for the traffic watch from
 their VICON topics ``/vicon/<robot>/<robot>`` (the DB's records when a topic is silent).
 
-Parameters: ~world (world file, default sim_worlds/worlds/tms_room.yaml), ~seed (0),
+Parameters: ~scenario (a scenario name or path: plan for exactly its robots, on its world;
+empty: SmartPal V and KXP), ~world (world file, default the scenario's, else
+sim_worlds/worlds/tms_room.yaml), ~grid_resolution (m per map cell, 0.02; a big hall plans
+faster on a coarser grid), ~seed (0),
 ~rc_timeout (wall s per RC call, 300), ~db_timeout (s, 2), ~pos_tol (m, 0.02), ~yaw_tol
 (rad, 3 degrees), ~max_corrections (6); the traffic watch (sim s / m, see RpConfig):
 ~watch (true), ~watch_period 0.05, ~lookahead 1.0, ~block_margin 0.05, ~robot_gap 0.10,
@@ -20,7 +24,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -43,11 +48,11 @@ from tms_msg_rp.srv import (
 )
 from tms_msg_sim.srv import Attach, Detach
 from tms_rp.commands import RobotPlanning, RpConfig
-from tms_rp.grid_map import load_room
+from tms_rp.grid_map import RESOLUTION, GridMap, Room, load_room
 from tms_rp.ik import ArmIk
 from tms_rp.interfaces import VICON, DbUnavailableError, RcError, Record, SimError
 from tms_rp.planner import Waypoint
-from tms_rp.robots import PROFILES, RobotProfile
+from tms_rp.robots import FLEET_IDS, PROFILES, RobotProfile, base_profile
 from tms_rp.trip import TripMeter
 
 SMARTPAL_GRIPPER_OPEN = 0.8  # rad; the URDF allows 0 (closed) .. 1
@@ -263,6 +268,77 @@ class KxpRc:
             raise RcError("; ".join(errors))
 
 
+class BaseRc:
+    """Controller of a bare mobile base (the fleet's) over tms_rc_pmove: drive, turn, stop."""
+
+    def __init__(self, robot: RobotProfile, timeout: float) -> None:
+        self.robot = robot
+        self.pmove_srv = f"/{robot.name}/tms_rc_pmove"
+        self.timeout = timeout
+
+    def _pmove(self, command: int, what: str, pdist: float = 0.0, pangle: float = 0.0,
+               timeout: float | None = None) -> None:
+        req = tms_rc_pmove._request_class(command=command, pdist=pdist, pangle=pangle)
+        try:
+            resp = call_bounded(self.pmove_srv, tms_rc_pmove, req, timeout or self.timeout)
+        except RuntimeError as exc:
+            raise RcError(f"{what}: {exc}") from None
+        if resp.success != 1:
+            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
+
+    def move_relative(self, dx: float, dy: float, dth: float) -> None:
+        raise RcError(f"{self.robot.name} cannot move sideways (pmove: turn, drive)")
+
+    def turn(self, angle: float) -> None:
+        self._pmove(2, f"turn {math.degrees(angle):.1f} deg", pangle=angle)
+
+    def drive(self, distance: float) -> None:
+        self._pmove(1, f"drive {distance:.3f} m", pdist=distance)
+
+    def arm(self, joints: Mapping[str, float]) -> None:
+        raise RcError(f"{self.robot.name} has no arm")
+
+    def gripper(self, open: bool) -> None:
+        raise RcError(f"{self.robot.name} has no gripper")
+
+    def stop(self) -> None:
+        self._pmove(3, "base stop", timeout=10.0)
+
+
+def controller_for(prof: RobotProfile, timeout: float) -> SmartPalRc | KxpRc | BaseRc:
+    """The RC adapter of a profile's interface (``rc``: smartpal, kxp or base)."""
+    kinds = {"smartpal": SmartPalRc, "kxp": KxpRc, "base": BaseRc}
+    if prof.rc not in kinds:
+        raise ValueError(f"robot {prof.name} ({prof.id}): unknown RC interface {prof.rc!r} "
+                         f"(known: {', '.join(kinds)})")
+    return kinds[prof.rc](prof, timeout)
+
+
+def scenario_profiles(scenario: str) -> tuple[dict[int, RobotProfile], str]:
+    """The profiles of a scenario's robots (the paper's robots by id, any other robot of the
+    fleet range as a generic base with its drive from the world file) and the world file's
+    path. ValueError naming the scenario, robot or id."""
+    from tms_sim.spec import SpecError, load_scenario, load_world
+
+    try:
+        sc = load_scenario(scenario)
+        world = load_world(sc.world)
+    except SpecError as exc:
+        raise ValueError(f"parameter ~scenario: {exc}") from None
+    out: dict[int, RobotProfile] = {}
+    for name in sc.robots:
+        spec = world.robot_named(name)
+        if spec.id in PROFILES:
+            out[spec.id] = PROFILES[spec.id]
+        elif spec.id in FLEET_IDS:
+            out[spec.id] = base_profile(spec.id, name, spec.drive == "holonomic")
+        else:
+            raise ValueError(f"scenario {sc.name}: robot {name} ({spec.id}) has no profile "
+                             f"(known: {', '.join(map(str, PROFILES))}, fleet "
+                             f"{FLEET_IDS.start}..{FLEET_IDS.stop - 1})")
+    return out, world.path
+
+
 class RosSim:
     """The simulator bridge's attach/detach."""
 
@@ -310,7 +386,8 @@ class RosClock:
             elif time.monotonic() - last_change > self.stall:
                 raise RuntimeError(f"the clock stood still for {self.stall:g} s (is the "
                                    f"simulator running?)")
-            time.sleep(0.001)
+            # 4 ms: with a fleet, tens of threads sleep at once; 1 ms polls cost a core
+            time.sleep(0.004)
         raise RuntimeError("shutting down")
 
 
@@ -359,6 +436,19 @@ def path_message(route: Sequence[Waypoint], stamp: Any, frame: str = "world") ->
     return msg
 
 
+@dataclass(frozen=True)
+class ResolvedRoom(Room):
+    """A Room whose grids have ``cell`` metres per cell. A* time grows with the number of cells:
+    a 20 m x 14 m hall at 2 cm holds 700 000, and an estimate for each of 20 robots then takes
+    ~0.1 s; at 5 cm ~0.02 s (the exact footprint sweeps keep the routes as safe)."""
+
+    cell: float = RESOLUTION
+
+    def grid(self, inflation: float, turn_radius: float | None = None,
+             resolution: float = RESOLUTION, skip: Iterable[int] = ()) -> GridMap:
+        return super().grid(inflation, turn_radius, self.cell, skip)
+
+
 def _default_world() -> str:
     try:
         from tms_sim.spec import default_world_path
@@ -369,15 +459,15 @@ def _default_world() -> str:
                    "tms_room.yaml")
 
 
-def _urdf_paths(world: str) -> dict[int, str]:
+def _urdf_paths(world: str, profiles: Mapping[int, RobotProfile]) -> dict[int, str]:
     """URDF of each robot profile: as the world file names it, else next to the world."""
     paths = {p.id: str(Path(world).resolve().parents[1] / "robots" / p.urdf)
-             for p in PROFILES.values()}
+             for p in profiles.values()}
     try:
         from tms_sim.spec import load_world
 
         spec = load_world(world)
-        for p in PROFILES.values():
+        for p in profiles.values():
             r = spec.robot_named(p.name)
             if r is not None:
                 paths[p.id] = r.urdf
@@ -390,17 +480,31 @@ class RpNode:
     """The rp_cmd, tms_rp/estimate and tms_rp/stop services, the plan topics."""
 
     def __init__(self) -> None:
-        world = str(rospy.get_param("~world", "") or _default_world())
+        scenario = str(rospy.get_param("~scenario", ""))
+        world = str(rospy.get_param("~world", ""))
+        if scenario:  # exactly the scenario's robots (a fleet: its bases), on its world
+            self.profiles, scenario_world = scenario_profiles(scenario)
+            world = world or scenario_world
+        else:
+            self.profiles = dict(PROFILES)
+        world = world or _default_world()
         room = load_room(world)
-        urdfs = _urdf_paths(world)
+        cell = float(rospy.get_param("~grid_resolution", RESOLUTION))
+        if not (math.isfinite(cell) and 0.005 <= cell <= 0.2):
+            raise ValueError(f"parameter ~grid_resolution = {cell!r} must lie in 0.005..0.2 m")
+        if cell != RESOLUTION:
+            room = ResolvedRoom(**{f.name: getattr(room, f.name) for f in fields(Room)},
+                                cell=cell)
+        urdfs = _urdf_paths(world, self.profiles)
 
         def ik_factory(prof: RobotProfile) -> ArmIk:
+            if not prof.ik_joints:
+                raise ValueError(f"{prof.name} has no arm")
             return ArmIk(urdfs[prof.id], prof.ik_joints, prof.hand_link,
                          seed=int(rospy.get_param("~seed", 0)))
 
         timeout = float(rospy.get_param("~rc_timeout", 300.0))
-        controllers = {2002: SmartPalRc(PROFILES[2002], timeout),
-                       2006: KxpRc(PROFILES[2006], timeout)}
+        controllers = {rid: controller_for(p, timeout) for rid, p in self.profiles.items()}
         cfg = RpConfig(pos_tol=float(rospy.get_param("~pos_tol", 0.02)),
                        yaw_tol=float(rospy.get_param("~yaw_tol", math.radians(3.0))),
                        max_corrections=int(rospy.get_param("~max_corrections", 6)),
@@ -419,26 +523,28 @@ class RpNode:
         self.db = RosDb(timeout=float(rospy.get_param("~db_timeout", 2.0)))
         self.poses = ViconPoses(self.db)
         self.plan_pubs = {p.id: rospy.Publisher(f"tms_rp/{p.name}/plan", PathMsg, queue_size=1,
-                                                latch=True) for p in PROFILES.values()}
+                                                latch=True) for p in self.profiles.values()}
         self.core = RobotPlanning(room, self.db, controllers, RosSim(), RosClock(), ik_factory,
-                                  cfg, log=rospy.loginfo, poses=self.poses,
-                                  on_plan=self._on_plan)
+                                  cfg, profiles=self.profiles, log=rospy.loginfo,
+                                  poses=self.poses, on_plan=self._on_plan)
+        armless = tuple(f"{p.name}:" for p in self.profiles.values() if not p.ik_joints)
         for problem in self.core.preload():
-            rospy.logerr("tms_rp: no IK: %s", problem)
+            if not problem.startswith(armless):  # a base without an arm needs no IK
+                rospy.logerr("tms_rp: no IK: %s", problem)
         # services are not recordable: every call also goes out as an event, with the metres
         # the robot's base travelled during it (from its VICON poses)
         self.trips = TripMeter()
         self._vicon_subs = [
             rospy.Subscriber(f"/vicon/{p.name}/{p.name}", TransformStamped, self._on_vicon,
                              callback_args=p, queue_size=10)
-            for p in PROFILES.values()]
+            for p in self.profiles.values()]
         self.event_pub = rospy.Publisher("tms_rp/cmd_event", RpCmdEvent, queue_size=100)
         self.service = rospy.Service("rp_cmd", rp_cmd, self.handle)
         self.estimate_service = rospy.Service("tms_rp/estimate", rp_estimate,
                                               self.handle_estimate)
         self.stop_service = rospy.Service("tms_rp/stop", rp_stop, self.handle_stop)
         rospy.loginfo("tms_rp: serving rp_cmd, tms_rp/estimate, tms_rp/stop for %s; map %s",
-                      ", ".join(f"{p.id} {p.name}" for p in PROFILES.values()), world)
+                      ", ".join(f"{p.id} {p.name}" for p in self.profiles.values()), world)
 
     def _on_vicon(self, msg: Any, robot: RobotProfile) -> None:
         t = msg.transform.translation
@@ -478,7 +584,7 @@ class RpNode:
                                interrupted=out.interrupted)
 
     def handle(self, req: Any) -> rp_cmdResponse:
-        prof = PROFILES.get(int(req.robot_id))
+        prof = self.profiles.get(int(req.robot_id))
         trip0 = self.trips.reading(prof.name) if prof else 0.0
         start, wall0 = rospy.Time.now(), time.monotonic()
         out = self.core.execute(int(req.command), int(req.robot_id), list(req.arg))

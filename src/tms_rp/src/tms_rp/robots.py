@@ -144,19 +144,51 @@ KXP = RobotProfile(
 
 PROFILES: dict[int, RobotProfile] = {p.id: p for p in (SMARTPAL5, KXP)}
 
+# The fleet's generic mobile bases (sim_worlds/robots/base.urdf): ids 2101.., names base_01..
+FLEET_IDS = range(2101, 2200)
+
+
+def fleet_name(robot_id: int) -> str:
+    """``base_01`` for 2101, ..."""
+    return f"base_{robot_id - FLEET_IDS.start + 1:02d}"
+
+
+def base_profile(robot_id: int, name: str = "", holonomic: bool = False) -> RobotProfile:
+    """The profile of a generic mobile base of the fleet: 0.45 m square, no arm (move,
+    random_move, sensing), driven through tms_rc_pmove by the fleet's base_controller (its
+    default speeds 0.5 m/s, 1.0 rad/s); ``name`` defaults to the fleet's name for the id."""
+    rid = int(robot_id)
+    return RobotProfile(
+        id=rid, name=name or fleet_name(rid), model="generic mobile base", urdf="base.urdf",
+        rc="base", holonomic=holonomic, length=0.45, width=0.45,
+        capabilities=frozenset({MOVE, RANDOM_MOVE, SENSING}), ik_joints=(), hand_link="",
+        drive=DriveModel(max_lin=0.5, max_ang=1.0),  # base_controller's defaults
+        grasp_time=0.0, give_time=0.0)
+
 
 def profile(robot_id: int) -> RobotProfile:
-    """The profile of ``robot_id``; UnknownRobot naming the known ids otherwise."""
+    """The profile of ``robot_id`` (a fleet id: a generic base); UnknownRobot naming the known
+    ids otherwise."""
     try:
-        return PROFILES[int(robot_id)]
-    except (KeyError, TypeError, ValueError):
-        known = ", ".join(f"{p.id} {p.name}" for p in PROFILES.values())
-        raise UnknownRobot(f"unknown robot id {robot_id} (known robots: {known})") from None
+        rid = int(robot_id)
+    except (TypeError, ValueError):
+        rid = None
+    if rid in PROFILES:
+        return PROFILES[rid]
+    if rid in FLEET_IDS:
+        return base_profile(rid)
+    known = ", ".join(f"{p.id} {p.name}" for p in PROFILES.values())
+    raise UnknownRobot(f"unknown robot id {robot_id} (known robots: {known}, and the fleet's "
+                       f"bases {FLEET_IDS.start}..{FLEET_IDS.stop - 1})")
 
 
 def by_name(name: str) -> RobotProfile | None:
-    """The profile whose DB name is ``name``, or None."""
+    """The profile whose DB name is ``name`` (a fleet base's too), or None."""
     for p in PROFILES.values():
         if p.name == name:
             return p
+    if name.startswith("base_") and name[5:].isdigit():
+        rid = FLEET_IDS.start + int(name[5:]) - 1
+        if rid in FLEET_IDS:
+            return base_profile(rid)
     return None

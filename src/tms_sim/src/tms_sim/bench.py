@@ -4,6 +4,7 @@ everything published, and VICON jitter in real-time mode.
     python -m tms_sim.bench core [seconds]          # ROS-free
     python -m tms_sim.bench bridge [seconds [all|system]]  # needs a running master
     python -m tms_sim.bench jitter [seconds]        # needs a running master
+    python -m tms_sim.bench fleet [seconds [N [fast|realtime]]]  # N bases; needs a master
 
 Each prints one JSON object per line and returns it from the function of the same name.
 """
@@ -177,6 +178,81 @@ def bench_bridge(seconds: float = 10.0, scenario: str = "default", topics: str =
     return out
 
 
+def bench_fleet(seconds: float = 10.0, n: int = 20, realtime: bool = False,
+                max_rtf: float = 0.0, log_path: str | None = None,
+                params: dict | None = None) -> dict:
+    """RTF of the bridge carrying the scenario fleet_<n> (its own rates: physics 100 Hz, VICON
+    and odometry 25 Hz), every base driving to and fro and turning, with what the fleet's
+    nodes subscribe (each base's VICON and odometry, /clock) subscribed here, raw. Fast mode
+    (capped at ``max_rtf``, 0 = flat out) or real time. Needs a running master."""
+    from geometry_msgs.msg import Twist
+
+    from tms_msg_sim.msg import SimStatus
+    from tms_sim.spec import load_scenario
+
+    rospy = _rospy()
+    scenario = f"fleet_{n}"
+    robots = list(load_scenario(scenario).robots)
+    counts = {"vicon": 0, "odom": 0}
+    lock = threading.Lock()
+
+    def counter(kind):
+        def cb(_msg):
+            with lock:
+                counts[kind] += 1
+        return cb
+
+    subs = [rospy.Subscriber(f"/vicon/{r}/{r}", rospy.AnyMsg, counter("vicon"), queue_size=100)
+            for r in robots]
+    subs += [rospy.Subscriber(f"/{r}/odom", rospy.AnyMsg, counter("odom"), queue_size=100)
+             for r in robots]
+    subs.append(rospy.Subscriber("/clock", rospy.AnyMsg, lambda _m: None, queue_size=10))
+    status: list = []
+    subs.append(rospy.Subscriber("/tms_sim/status", SimStatus, status.append, queue_size=10))
+    proc = _start_bridge({"realtime": "true" if realtime else "false", "scenario": scenario,
+                          "cmd_timeout": 5.0, "max_rtf": max_rtf, **(params or {})}, log_path)
+    pubs = {r: rospy.Publisher(f"/{r}/cmd_vel", Twist, queue_size=1) for r in robots}
+    try:
+        deadline = time.monotonic() + 60
+        while not status and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not status:
+            raise RuntimeError("the bridge did not publish /tms_sim/status within 60 s")
+        time.sleep(1.5)  # connections settle
+        cmd = Twist()
+        with lock:
+            counts.update(vicon=0, odom=0)
+        s0, t0, cpu0 = status[-1], time.monotonic(), _cpu_seconds(proc.pid)
+        while time.monotonic() - t0 < seconds:
+            sign = 1.0 if int(status[-1].sim_time / 2) % 2 == 0 else -1.0  # to and fro
+            cmd.linear.x, cmd.angular.z = 0.3 * sign, 0.4 * sign
+            for p in pubs.values():
+                p.publish(cmd)
+            time.sleep(0.05)
+        s1, wall = status[-1], time.monotonic() - t0
+        cpu = _cpu_seconds(proc.pid) - cpu0
+        with lock:
+            got = dict(counts)
+    finally:
+        for sub in subs:
+            sub.unregister()
+        for p in pubs.values():
+            p.unregister()
+        _stop(proc)
+    sim = s1.sim_time - s0.sim_time
+    swall = s1.wall_time - s0.wall_time
+    out = {"what": f"tms_sim bridge, {n} bases, {'real time' if realtime else 'fast mode'}"
+                   + (f" (max_rtf {max_rtf:g})" if max_rtf and not realtime else ""),
+           "scenario": scenario, "rtf": round(sim / swall, 2) if swall > 0 else 0.0,
+           "rtf_per_cpu": round(sim / cpu, 2) if cpu > 0 else 0.0,
+           "bridge_cpu_share": round(cpu / wall, 2),
+           "msgs_per_s": round(sum(got.values()) / wall),
+           "vicon_per_sim_s": round(got["vicon"] / sim / n, 1) if sim > 0 else 0.0,
+           "contact_events": s1.contact_events}
+    print(json.dumps(out))
+    return out
+
+
 def _baseline_jitter(seconds: float, rate: float = 100.0) -> float:
     """p99 lateness [ms] of a bare sleep-until loop at `rate` in this process: what the machine
     itself allows (a busy shared machine wakes sleepers late by tens of ms)."""
@@ -243,10 +319,16 @@ def bench_jitter(seconds: float = 10.0, subject: str = "smartpal5_1", scenario: 
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "core"
     secs = float(sys.argv[2]) if len(sys.argv) > 2 else None
-    fn = {"core": bench_core, "bridge": bench_bridge, "jitter": bench_jitter}.get(what)
+    fn = {"core": bench_core, "bridge": bench_bridge, "jitter": bench_jitter,
+          "fleet": bench_fleet}.get(what)
     if fn is None:
-        sys.exit(f"usage: python -m tms_sim.bench core|bridge|jitter [seconds] (got {what!r})")
+        sys.exit("usage: python -m tms_sim.bench core|bridge|jitter [seconds] | "
+                 f"fleet [seconds [N [fast|realtime]]] (got {what!r})")
     kw = {"seconds": secs} if secs else {}
     if what == "bridge" and len(sys.argv) > 3:
         kw["topics"] = sys.argv[3]
+    if what == "fleet" and len(sys.argv) > 3:
+        kw["n"] = int(sys.argv[3])
+    if what == "fleet" and len(sys.argv) > 4:
+        kw["realtime"] = sys.argv[4] == "realtime"
     fn(**kw)

@@ -493,6 +493,12 @@ class ScenarioSpec:
     person: tuple[float, float, float] | None
     furniture: dict[str, tuple[float, float, float]]
     objects: dict[str, Placement]
+    # the simulator's rates for this scenario (keys of RATE_KEYS, Hz); a node parameter wins
+    rates: dict[str, float] = field(default_factory=dict)
+
+
+# scenario `rates:` keys: physics steps per sim second, and the bridge's publishing rates
+RATE_KEYS = ("physics", "vicon", "odom", "joint_state", "objects")
 
 
 def scenario_names() -> list[str]:
@@ -529,7 +535,8 @@ def load_scenario(name_or_path: str | os.PathLike = "default",
     p = scenario_path(name_or_path)
     data = _read_yaml(p, "scenario")
     src = str(p)
-    _check_keys(data, {"description", "world", "robots", "person", "furniture", "objects"}, src)
+    _check_keys(data, {"description", "world", "robots", "person", "furniture", "objects",
+                       "rates"}, src)
     wname = data.get("world")
     if wname is None:
         wpath = world.path if world is not None else str(default_world_path())
@@ -571,6 +578,17 @@ def load_scenario(name_or_path: str | os.PathLike = "default",
         place = _placement(v, f"{src}: objects.{k}")
         _check_placement(world, place, f"{src}: objects.{k}")
         objects[o.name] = place
+    rates = {}
+    given = _mapping(data.get("rates") or {}, f"{src}: rates")
+    _check_keys(given, set(RATE_KEYS), f"{src}: rates")
+    for k, v in given.items():
+        rate = number(v, f"{src}: rates.{k}")
+        lo = 10.0 if k == "physics" else 0.0
+        if not lo <= rate <= 10000.0:
+            raise SpecError(f"{src}: rates.{k}: {rate:g} must lie in {lo:g}..10000 Hz"
+                            + (" (0 = off)" if k != "physics" else ""))
+        rates[k] = rate
     desc = data.get("description", "")
     return ScenarioSpec(name=p.stem, path=src, description=str(desc), world=world.path,
-                        robots=robots, person=person, furniture=furniture, objects=objects)
+                        robots=robots, person=person, furniture=furniture, objects=objects,
+                        rates=rates)

@@ -486,9 +486,20 @@ class SimWorld:
             lo, hi = self._c.getAABB(uid, -1)
             if _box_dist((lo[0], lo[1], hi[0], hi[1]), x, y) < lim:
                 out.append(uid)
+        # other robots: a cheap bound first (a robot's parts stay within its reach bound, its
+        # measured extent within that plus the pad), the measured extent only when near; with
+        # many robots this loop runs for every pair at every step
+        held_any = bool(self._held)
+        far = lim + EXTENT_PAD
+        hypot = math.hypot
         for other in self.robots.values():
-            if other is not r and math.hypot(other.x - x, other.y - y) < \
-                    reach + self._extent(other, self._held_by(other.body)) + CLEARANCE:
+            if other is r:
+                continue
+            d = hypot(other.x - x, other.y - y)
+            if not held_any and d >= far + other.reach:
+                continue
+            held = self._held_by(other.body) if held_any else []
+            if d < lim + self._extent(other, held):
                 out.append(other.body)
         return out
 
@@ -862,6 +873,8 @@ class SimWorld:
     def joint_state(self, robot: str) -> tuple[list[str], list[float], list[float], list[float]]:
         """names, positions, velocities, applied efforts of a robot's movable joints."""
         r = self._robot(robot)
+        if not r.joint_idx:  # a bare base (PyBullet answers None for no joints)
+            return (r.joint_names, [], [], [])
         st = self._c.getJointStates(r.body, r.joint_idx)
         return (r.joint_names, [s[0] for s in st], [s[1] for s in st], [s[3] for s in st])
 

@@ -77,7 +77,7 @@ class TaskMaster:
                  stop_robot: Callable[[int, str], Any] | None = None,
                  journal_store: JournalStore | None = None,
                  clock: Callable[[], float] | None = None,
-                 estimate_timeout: float = 5.0) -> None:
+                 estimate_timeout: float = 10.0) -> None:
         self.lookup, self.executor, self.reporter = lookup, executor, reporter
         self.estimator = estimator
         self.stop_robot = stop_robot
@@ -87,23 +87,24 @@ class TaskMaster:
         self._journal_store = journal_store
         self.scheduler = Scheduler(executor, self._changed, clock=self.clock)
         executor.reporter = _JournalingReporter(executor.reporter, self.subtask_event)
-        self._accept_lock = threading.Lock()  # choice + submit as one step: queues stay true
 
     # -- requests -----------------------------------------------------------------------------
 
     def request(self, req: Any) -> Accepted:
         """Check, choose a robot if asked to, journal and queue one request."""
+        # No lock around choice and submit: requests are served in parallel, so one waiting
+        # for robot planning's estimates never holds up another. Two choices at the same
+        # instant may not see each other's run in the queues; each still gets a capable robot.
         try:
-            with self._accept_lock:
-                task = prepare(req, self.lookup, self._choose if self.estimator else None)
-                run = Run(run_id=self.scheduler.new_run_id(), task_id=task.task_id,
-                          robot_id=task.robot_id, priority=int(field_of(req, "priority", 0)),
-                          task_name=task.task_name, payload=task)
-                chosen = next((c for c in task.candidates if c.robot_id == task.robot_id), None)
-                if chosen is not None:
-                    run.estimate = chosen.duration
-                self._journal_run(run, req, task)
-                self.scheduler.submit(run)
+            task = prepare(req, self.lookup, self._choose if self.estimator else None)
+            run = Run(run_id=self.scheduler.new_run_id(), task_id=task.task_id,
+                      robot_id=task.robot_id, priority=int(field_of(req, "priority", 0)),
+                      task_name=task.task_name, payload=task)
+            chosen = next((c for c in task.candidates if c.robot_id == task.robot_id), None)
+            if chosen is not None:
+                run.estimate = chosen.duration
+            self._journal_run(run, req, task)
+            self.scheduler.submit(run)
         except selection.SelectionError as exc:
             return Accepted(0, str(exc), 0, 0, exc.candidates)
         except RequestError as exc:

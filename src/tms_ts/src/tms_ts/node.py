@@ -285,7 +285,7 @@ class TaskSchedulerNode:
         estimator = None
         if rospy.get_param("~robot_selection", True):
             estimator = RpEstimator(rospy.get_param("~estimate_service", "tms_rp/estimate"),
-                                    rp_timeout)
+                                    float(rospy.get_param("~estimate_call_timeout", 5.0)))
         self.introspection = None
         if rospy.get_param("~introspection", True):
             self.introspection = IntrospectionPublisher(rospy.get_param("~smach_server",
@@ -302,7 +302,9 @@ class TaskSchedulerNode:
         if rospy.get_param("~journal", True):
             store = RosJournal(float(rospy.get_param("~db_timeout", 2.0)))
         self.master = TaskMaster(self.lookup, self.executor, self.reporter, estimator=estimator,
-                                 stop_robot=stopper, journal_store=store, clock=rospy.get_time)
+                                 stop_robot=stopper, journal_store=store, clock=rospy.get_time,
+                                 estimate_timeout=float(rospy.get_param("~estimate_timeout",
+                                                                        10.0)))
         self.scheduler = self.master.scheduler
         self._db_timeout = float(rospy.get_param("~db_timeout", 2.0))
         # requests are served only once the previous scheduler's runs are back in the queues
