@@ -26,7 +26,7 @@ from rosutil import wait_for
 from tms_system import StatusLog, TmsSystem
 
 N = 20
-ARRIVALS_S = 60.0  # wall seconds of arrivals
+ARRIVALS_S = 30.0  # wall seconds of arrivals (60 requests: 48 named cover all 20 bases)
 PERIOD_S = 0.5  # wall seconds between two requests
 DRAIN_S = 150.0  # wall bound for the runs still queued when the arrivals stop
 FIRST_ID = 2101
@@ -259,6 +259,9 @@ def write_tasks(rospy, tasks: dict[int, str], timeout: float = 20.0) -> None:
 @pytest.fixture(scope="module")
 def fleet(rospy_node, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fleet")
+    # the fleet launch leaves its nodes' parameters on the session's shared master (a scenario
+    # for tms_rp, subjects for tms_ss_vicon ...): later bringups of the room must not see them
+    params_before = set(rospy_node.get_param_names())
     system = TmsSystem(tmp, "--launch", "tms_fleet.launch", "--no-record",
                        "scenario:=fleet_20", "realtime:=false").start(timeout=60)
     names = {FIRST_ID + i: f"base_{i + 1:02d}" for i in range(N)}
@@ -288,6 +291,15 @@ def fleet(rospy_node, tmp_path_factory):
         if watch is not None:
             watch.close()
         system.stop()
+        # whole node namespaces: a dict the launch replaced (tms_ss_vicon's subjects) must not
+        # be left empty for the next launch, which sets its own
+        spaces = {"/" + n.split("/")[1] for n in set(rospy_node.get_param_names()) - params_before
+                  if n.count("/") >= 2 and not n.startswith("/roslaunch/")}
+        for space in sorted(spaces):
+            try:
+                rospy_node.delete_param(space)
+            except KeyError:
+                pass
         if rospy_node.has_param("/use_sim_time"):  # later modules run on wall time
             rospy_node.delete_param("/use_sim_time")
 

@@ -40,6 +40,10 @@ def db(request, rospy_node, tmp_path_factory):
         yield tmp
     finally:
         stop_process(proc)
+        # private params stay on the shared master: a later DB node must not inherit this URL
+        for name in params:
+            if rospy_node.has_param(f"/tms_db_manager/{name}"):
+                rospy_node.delete_param(f"/tms_db_manager/{name}")
         if request.param != "sqlite":
             server.drop_database(params["db_url"])
 
