@@ -209,65 +209,6 @@ class SmartPalRc:
         self._cmd(0, 6, [], "stop", timeout=10.0)
 
 
-class KxpRc:
-    """Controller of KXP over tms_rc_pmove (base) and tms_rc_katana (arm, gripper)."""
-
-    def __init__(self, robot: RobotProfile, timeout: float) -> None:
-        self.robot = robot
-        self.pmove_srv = f"/{robot.name}/tms_rc_pmove"
-        self.katana_srv = f"/{robot.name}/tms_rc_katana"
-        self.timeout = timeout
-
-    def _pmove(self, command: int, what: str, pdist: float = 0.0, pangle: float = 0.0,
-               timeout: float | None = None) -> None:
-        req = tms_rc_pmove._request_class(command=command, pdist=pdist, pangle=pangle)
-        try:
-            resp = call_bounded(self.pmove_srv, tms_rc_pmove, req, timeout or self.timeout)
-        except RuntimeError as exc:
-            raise RcError(f"{what}: {exc}") from None
-        if resp.success != 1:
-            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
-
-    def _katana(self, command: int, what: str, joints: Sequence[float] = (),
-                timeout: float | None = None) -> None:
-        req = tms_rc_katana._request_class(command=command, joints=list(joints), speed=0.0)
-        try:
-            resp = call_bounded(self.katana_srv, tms_rc_katana, req, timeout or self.timeout)
-        except RuntimeError as exc:
-            raise RcError(f"{what}: {exc}") from None
-        if resp.result != 1:
-            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
-
-    def move_relative(self, dx: float, dy: float, dth: float) -> None:
-        raise RcError(f"{self.robot.name} cannot move sideways (differential base: turn, drive)")
-
-    def turn(self, angle: float) -> None:
-        self._pmove(2, f"turn {math.degrees(angle):.1f} deg", pangle=angle)
-
-    def drive(self, distance: float) -> None:
-        self._pmove(1, f"drive {distance:.3f} m", pdist=distance)
-
-    def arm(self, joints: Mapping[str, float]) -> None:
-        missing = [j for j in self.robot.ik_joints if j not in joints]
-        if missing:
-            raise RcError(f"katana move: no target for joint(s) {', '.join(missing)}")
-        self._katana(1, "katana move", [joints[j] for j in self.robot.ik_joints])
-
-    def gripper(self, open: bool) -> None:
-        self._katana(2 if open else 3, "katana gripper " + ("open" if open else "close"))
-
-    def stop(self) -> None:
-        errors = []
-        for fn in (lambda: self._pmove(3, "base stop", timeout=10.0),
-                   lambda: self._katana(5, "katana stop", timeout=10.0)):
-            try:
-                fn()
-            except RcError as exc:
-                errors.append(str(exc))
-        if errors:
-            raise RcError("; ".join(errors))
-
-
 class BaseRc:
     """Controller of a bare mobile base (the fleet's) over tms_rc_pmove: drive, turn, stop."""
 
@@ -303,6 +244,45 @@ class BaseRc:
 
     def stop(self) -> None:
         self._pmove(3, "base stop", timeout=10.0)
+
+
+class KxpRc(BaseRc):
+    """Controller of KXP: the base over tms_rc_pmove (as :class:`BaseRc`), arm and gripper over
+    tms_rc_katana."""
+
+    def __init__(self, robot: RobotProfile, timeout: float) -> None:
+        super().__init__(robot, timeout)
+        self.katana_srv = f"/{robot.name}/tms_rc_katana"
+
+    def _katana(self, command: int, what: str, joints: Sequence[float] = (),
+                timeout: float | None = None) -> None:
+        req = tms_rc_katana._request_class(command=command, joints=list(joints), speed=0.0)
+        try:
+            resp = call_bounded(self.katana_srv, tms_rc_katana, req, timeout or self.timeout)
+        except RuntimeError as exc:
+            raise RcError(f"{what}: {exc}") from None
+        if resp.result != 1:
+            raise RcError(f"{what} failed: {resp.message or 'no reason given'}")
+
+    def arm(self, joints: Mapping[str, float]) -> None:
+        missing = [j for j in self.robot.ik_joints if j not in joints]
+        if missing:
+            raise RcError(f"katana move: no target for joint(s) {', '.join(missing)}")
+        self._katana(1, "katana move", [joints[j] for j in self.robot.ik_joints])
+
+    def gripper(self, open: bool) -> None:
+        self._katana(2 if open else 3, "katana gripper " + ("open" if open else "close"))
+
+    def stop(self) -> None:
+        errors = []
+        for fn in (lambda: self._pmove(3, "base stop", timeout=10.0),
+                   lambda: self._katana(5, "katana stop", timeout=10.0)):
+            try:
+                fn()
+            except RcError as exc:
+                errors.append(str(exc))
+        if errors:
+            raise RcError("; ".join(errors))
 
 
 def controller_for(prof: RobotProfile, timeout: float) -> SmartPalRc | KxpRc | BaseRc:
