@@ -3,6 +3,7 @@
 #   make test   set up if needed, then run the whole suite
 #   make setup  apt packages, .venv with pinned PyPI packages, catkin_make (idempotent)
 #   make bench  benchmarks, printed as a table
+#   make faults the fault, fuzz and load suites at full counts, then their figures as a table
 SHELL := /bin/bash
 WS := $(CURDIR)
 VENV := $(WS)/.venv
@@ -11,7 +12,7 @@ CMAKE_ARGS := $(shell grep -v '^\s*\#' catkin_config/cmake_args)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -name CMakeLists.txt -o -type f -name CMakeLists.txt -not -path src/CMakeLists.txt)
 ENV := source catkin_config/env.sh &&
 
-.PHONY: setup test bench demo lint clean
+.PHONY: setup test bench faults demo lint clean
 
 setup: $(STAMPS)/apt $(STAMPS)/pip devel/.tms_built
 
@@ -42,6 +43,13 @@ bench: setup
 	$(ENV) python tests/bench/bench_bag.py
 	$(ENV) python tests/bench/bench_scale.py
 	$(ENV) python tests/bench/bench_cancel.py
+
+FIGURES := $(WS)/build/faults.jsonl
+
+faults: setup
+	@rm -f $(FIGURES)
+	$(ENV) TMS_FULL=1 TMS_FIGURES=$(FIGURES) python -m pytest tests -p no:cacheprovider -q -m "faults or fuzz or load" --timeout 900; \
+	  rc=$$?; python tests/bench/faults_table.py $(FIGURES); exit $$rc
 
 demo: setup
 	$(ENV) rosrun tms_bringup demo
