@@ -37,7 +37,8 @@
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
   </include>
 
-  <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen" required="true">
+  <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen"
+        respawn="true" respawn_delay="1">
     <param name="scenario" value="$(arg scenario)"/>
     <param name="realtime" value="$(arg realtime)"/>
     <param if="$(eval arg('vicon_rate') != '')" name="vicon_rate" value="$(arg vicon_rate)"/>
@@ -49,16 +50,18 @@
   </node>
 
   <!-- subjects (every base) from params_file -->
-  <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen" required="true"/>
+  <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen"
+        respawn="true" respawn_delay="1"/>
 
   <node pkg="tms_rc" type="base_controller" name="base_controller" output="screen"
-        required="true">
+        respawn="true" respawn_delay="1">
     <param name="scenario" value="$(arg scenario)"/>
   </node>
 
   <!-- a 5 cm map: A* over the hall's 2 cm cells would make robot selection (an estimate per
        base) take seconds -->
-  <node pkg="tms_rp" type="tms_rp_node" name="tms_rp" output="screen" required="true">
+  <node pkg="tms_rp" type="tms_rp_node" name="tms_rp" output="screen"
+        respawn="true" respawn_delay="1">
     <param name="scenario" value="$(arg scenario)"/>
     <param name="grid_resolution" value="0.05"/>
   </node>

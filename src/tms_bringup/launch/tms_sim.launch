@@ -28,7 +28,10 @@
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
   </include>
 
-  <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen" required="true">
+  <!-- every node is respawned if it dies (issue 6): a run in flight then ends with a reason, and
+       the next request is served once the node is back -->
+  <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen"
+        respawn="true" respawn_delay="1">
     <param name="scenario" value="$(arg scenario)"/>
     <param name="realtime" value="$(arg realtime)"/>
     <param name="vicon_rate" value="$(arg vicon_rate)"/>
@@ -41,16 +44,20 @@
   <node if="$(arg snapshots)" pkg="tms_sim" type="tms_sim_camera" name="tms_sim_camera"
         output="screen"/>
 
-  <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen" required="true"/>
-  <node pkg="tms_ss" type="tms_ss_ic" name="tms_ss_ic" output="screen" required="true"/>
+  <node pkg="tms_ss" type="tms_ss_vicon" name="tms_ss_vicon" output="screen"
+        respawn="true" respawn_delay="1"/>
+  <node pkg="tms_ss" type="tms_ss_ic" name="tms_ss_ic" output="screen"
+        respawn="true" respawn_delay="1"/>
 
   <node pkg="tms_rc" type="smartpal5_controller" name="smartpal5_controller" output="screen"
-        required="true">
+        respawn="true" respawn_delay="1">
     <param name="robot" value="smartpal5_1"/>
   </node>
-  <node pkg="tms_rc" type="kxp_controller" name="kxp_controller" output="screen" required="true">
+  <node pkg="tms_rc" type="kxp_controller" name="kxp_controller" output="screen"
+        respawn="true" respawn_delay="1">
     <param name="robot" value="kxp"/>
   </node>
 
-  <node pkg="tms_rp" type="tms_rp_node" name="tms_rp" output="screen" required="true"/>
+  <node pkg="tms_rp" type="tms_rp_node" name="tms_rp" output="screen"
+        respawn="true" respawn_delay="1"/>
 </launch>
