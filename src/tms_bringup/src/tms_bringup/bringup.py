@@ -123,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print(f"bringup: launch arguments must be name:=value, got {bad[0]!r}", file=sys.stderr)
         return 2
+    from tms_bringup import network
+
+    try:
+        print(f"bringup: {network.configure(os.environ)}", flush=True)
+    except network.NetworkError as exc:
+        print(f"bringup: {exc}", file=sys.stderr)
+        return 2
     launch_args = list(args.launch_args)
     if args.sim or args.scenario or args.fast:
         args.launch = "tms_sim.launch"

@@ -247,7 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
     os.environ["ROS_MASTER_URI"] = f"http://127.0.0.1:{port}"
-    os.environ.setdefault("ROS_HOSTNAME", "127.0.0.1")
+    from tms_bringup import network
+
+    print(f"demo: {network.configure(os.environ)}", flush=True)  # the master is on loopback
     master = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
     results: list[Result] = []
