@@ -95,55 +95,32 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> None:
         proc.wait(5)
 
 
-class _TimeoutTransport(xmlrpc.client.Transport):
-    """XML-RPC over HTTP with a bound on connect and read (a hung node must not hang a test)."""
+def forget_stale(name: str | None = None, timeout: float = 1.0) -> list[str]:
+    """Drop the master's registrations of dead nodes (all, or just ``name``); return them.
 
-    def __init__(self, timeout: float) -> None:
-        super().__init__()
-        self._timeout = timeout
-
-    def make_connection(self, host):
-        conn = super().make_connection(host)
-        conn.timeout = self._timeout
-        return conn
-
-
-def forget_stale(name: str, timeout: float = 2.0) -> bool:
-    """Drop the master's registrations of node ``name`` if that node no longer answers.
-
-    A node that was killed leaves its registrations behind. When a node of the same name then
-    registers, the master sends "shutdown" to the old XML-RPC address, and if the OS has since
-    given that port to another node, the wrong node exits. Returns True if something was dropped.
+    A killed node's registrations stay at the master; when a node of the same name registers,
+    the master shuts down whatever process now has the old node's port (tms_bringup.graph).
     """
     import rosgraph
-    import rosnode
 
-    name = "/" + name.lstrip("/")
-    master = rosgraph.Master("/tms_pytest_cleanup")
+    from tms_bringup.graph import forget_stale_nodes
+
     try:
-        api = master.lookupNode(name)
-    except (rosgraph.MasterError, OSError):
-        return False  # not registered, or no master
-    try:
-        code, _, answered = xmlrpc.client.ServerProxy(
-            api, transport=_TimeoutTransport(timeout)).getName("/tms_pytest_cleanup")
-        if code == 1 and answered == name:
-            return False  # alive: the new node replaces it the ROS way
-    except (OSError, xmlrpc.client.Error):
-        pass
-    rosnode.cleanup_master_blacklist(master, [name])
-    return True
+        names = None if name is None else ["/" + name.lstrip("/")]
+        return forget_stale_nodes(rosgraph.Master("/tms_pytest_cleanup"), timeout, names)
+    except (OSError, rosgraph.MasterError):
+        return []  # no master (yet): nothing registered to clean
 
 
 def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
            log: Path | None = None) -> subprocess.Popen:
     """Start ``rosrun pkg exe`` in its own process group; private params as _name:=value.
 
-    A stale registration of ``name`` left by a killed node is dropped first (see forget_stale).
+    Registrations left by killed nodes are dropped first (see forget_stale).
     """
     cmd = ["rosrun", pkg, exe, *args]
+    forget_stale()
     if name:
-        forget_stale(name)
         cmd.append(f"__name:={name}")
     for k, v in (params or {}).items():
         cmd.append(f"_{k}:={v}")

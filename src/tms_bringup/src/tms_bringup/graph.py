@@ -1,0 +1,74 @@
+"""Registrations that dead nodes left at the master, and dropping them.
+
+A node killed without shutting down (SIGKILL, a crash, a lost host) stays registered at the
+master. When a node of the same name registers later (a respawn, the next bringup), the master
+sends "shutdown" to the old node's XML-RPC address, and if the OS has since given that port to
+another node, that other node exits. Dropping the dead node's registrations first prevents it.
+"""
+from __future__ import annotations
+
+import xmlrpc.client
+from concurrent.futures import ThreadPoolExecutor
+
+import rosgraph
+import rosnode
+
+__all__ = ["forget_stale_nodes", "stale_nodes"]
+
+_CALLER = "/tms_bringup_graph"
+
+
+class _Transport(xmlrpc.client.Transport):
+    """XML-RPC with a bound on connect and read: a hung node must not hang the check."""
+
+    def __init__(self, timeout: float) -> None:
+        super().__init__()
+        self._timeout = timeout
+
+    def make_connection(self, host):  # noqa: ANN001, ANN201 - xmlrpc.client's signature
+        conn = super().make_connection(host)
+        conn.timeout = self._timeout
+        return conn
+
+
+def _answers_as(name: str, api: str, timeout: float) -> bool:
+    try:
+        code, _, answered = xmlrpc.client.ServerProxy(
+            api, transport=_Transport(timeout)).getName(_CALLER)
+    except (OSError, xmlrpc.client.Error):
+        return False
+    return code == 1 and answered == name
+
+
+def stale_nodes(master: rosgraph.Master | None = None, timeout: float = 1.0,
+                names: list[str] | None = None) -> list[str]:
+    """Registered nodes (all, or those in ``names``) whose address does not answer as them."""
+    master = master or rosgraph.Master(_CALLER)
+    if names is None:
+        pubs, subs, srvs = master.getSystemState()
+        names = sorted({n for _, nodes in (*pubs, *subs, *srvs) for n in nodes})
+    apis = {}
+    for name in names:
+        try:
+            apis[name] = master.lookupNode(name)
+        except rosgraph.MasterError:
+            continue  # not registered
+    if not apis:
+        return []
+    with ThreadPoolExecutor(max_workers=min(8, len(apis))) as pool:
+        alive = dict(zip(apis, pool.map(lambda n: _answers_as(n, apis[n], timeout), apis),
+                         strict=True))
+    return [n for n, ok in alive.items() if not ok]
+
+
+def forget_stale_nodes(master: rosgraph.Master | None = None, timeout: float = 1.0,
+                       names: list[str] | None = None) -> list[str]:
+    """Drop the registrations of every stale node (see :func:`stale_nodes`); return their names.
+
+    Raises OSError / rosgraph.MasterError when the master itself cannot be reached.
+    """
+    master = master or rosgraph.Master(_CALLER)
+    stale = stale_nodes(master, timeout, names)
+    if stale:
+        rosnode.cleanup_master_blacklist(master, stale)
+    return stale
