@@ -1,7 +1,7 @@
 """The fleet: 20 generic mobile bases in the fleet hall (scenario fleet_20, tms_fleet.launch).
 
 ROS-free checks of the generated world, scenarios, seeds and profiles first; then the scale test:
-the whole system in fast mode, a request every 0.5 s (wall) for a minute -- moves to free goals
+the whole system in fast mode, a request every 0.5 s (wall) for 15 s (30 s under make faults) -- moves to free goals
 and to the stations, random moves, a mix of robot_id 0 (the system chooses) and named robots,
 some with priorities -- and then:
 
@@ -22,11 +22,14 @@ import threading
 import time
 
 import pytest
+from figures import count
 from rosutil import wait_for
 from tms_system import StatusLog, TmsSystem
 
 N = 20
-ARRIVALS_S = 30.0  # wall seconds of arrivals (60 requests: 48 named cover all 20 bases)
+# wall seconds of arrivals: 15 under make test (30 requests, the 24 named cover all 20 bases),
+# 30 under make faults (60 requests)
+ARRIVALS_S = count(15.0, 30.0)
 PERIOD_S = 0.5  # wall seconds between two requests
 DRAIN_S = 150.0  # wall bound for the runs still queued when the arrivals stop
 FIRST_ID = 2101
@@ -401,6 +404,7 @@ def first_stamp(log: StatusLog, run_id: int, states) -> float | None:
 
 
 @pytest.mark.timeout(420)
+@pytest.mark.load
 def test_fleet_keeps_every_queue_moving(fleet, rospy_node):
     from tms_msg_ts.srv import ts_req
 

@@ -93,9 +93,13 @@ def run_fetch(rospy_node, tmp_path, scenario: str) -> dict:
             rospy_node.delete_param("/use_sim_time")
 
 
+# each experiment's first run, so that the determinism test below runs it only once more
+FIRST_RUNS: dict[str, dict] = {}
+
+
 @pytest.mark.parametrize("scenario", sorted(EXPERIMENTS))
 def test_paper_experiment_fetches_the_chipstar(rospy_node, tmp_path, scenario):
-    out = run_fetch(rospy_node, tmp_path, scenario)
+    out = FIRST_RUNS[scenario] = run_fetch(rospy_node, tmp_path, scenario)
     assert out["final"].state == "succeeded", out["final"].message
     assert out["labels"] == ["move", "grasp", "give"]
     can, person = out["chipstar"], out["person"]
@@ -110,7 +114,8 @@ def test_paper_experiment_fetches_the_chipstar(rospy_node, tmp_path, scenario):
 
 
 def test_same_scenario_twice_gives_the_same_outcome(rospy_node, tmp_path):
-    first = run_fetch(rospy_node, tmp_path / "a", "smartpal_fetch")
+    first = FIRST_RUNS.get("smartpal_fetch") or run_fetch(rospy_node, tmp_path / "a",
+                                                         "smartpal_fetch")
     second = run_fetch(rospy_node, tmp_path / "b", "smartpal_fetch")
     assert first["final"].state == second["final"].state == "succeeded"
     a, b = first["chipstar"].pose.position, second["chipstar"].pose.position
