@@ -1,8 +1,8 @@
 """Every run is recorded: the bag of a real simulated fetch, read back without ROS (rosbags).
 
-One SmartPal V fetch through the whole simulated system, in real time (the rate the VICON
-completeness holds at; in fast mode a busy machine can make rosbag record drop bursts, see
-make bench), is recorded by the bringup;
+One SmartPal V fetch through the whole simulated system, at most twice real time (the VICON
+completeness holds there; uncapped fast mode on a busy machine can make rosbag record drop
+bursts, see make bench), is recorded by the bringup;
 while it runs, this test follows the same topics live. Then the bag is checked against what was
 seen and published: topics, VICON counts against the bridge's own count, subtask events against
 the task status, rp_cmd / ts_req events, snapshots; the report's numbers against the live ones;
@@ -58,7 +58,8 @@ class LiveTrack:
 def recorded(rospy_node, tmp_path_factory):
     """One recorded fetch: what was seen live, the bag, the DB file."""
     tmp = tmp_path_factory.mktemp("recorded")
-    system = TmsSystem(tmp, "--sim", "--scenario", "smartpal_fetch").start(timeout=90)
+    system = TmsSystem(tmp, "--sim", "--fast", "--scenario", "smartpal_fetch",
+                       "max_rtf:=2").start(timeout=90)
     log = track = None
     try:
         log = StatusLog(rospy_node)
