@@ -9,6 +9,7 @@ served ts_req call with its response, so that a rosbag holds the requests).
 from __future__ import annotations
 
 import os
+import socket
 import threading
 import time
 import warnings
@@ -407,9 +408,25 @@ class TaskSchedulerNode:
         service_state.close_all_connections()
 
 
+def widen_listen_backlog(backlog: int = socket.SOMAXCONN) -> None:
+    """Let a burst of new clients queue for the services instead of waiting for SYN retries.
+
+    rospy's TCPROS server listens with a backlog of 5, so when many clients connect at once the
+    kernel drops the rest and each waits a retransmit (1 s, then 3 s). listen() again on the
+    bound socket widens the queue.
+    """
+    from rospy.impl import tcpros_base
+
+    try:
+        tcpros_base._tcpros_server.tcp_ros_server.server_sock.listen(backlog)
+    except (AttributeError, OSError) as exc:  # another rospy layout: keep its default
+        rospy.logwarn("tms_ts_master: cannot widen the TCPROS listen backlog: %s", exc)
+
+
 def main() -> None:
     rospy.init_node("tms_ts_master")
     TaskSchedulerNode()
+    widen_listen_backlog()  # the services exist now, so the TCPROS server is listening
     rospy.spin()
 
 
