@@ -59,6 +59,10 @@ _SCHEMA_VERSION = "1"
 # Field limits (the message types are int32 and string): bigger values are rejected, not cut.
 INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 MAX_TEXT_BYTES = 65536  # one string field, UTF-8 encoded
+# Tighter limits of the short string fields (UTF-8 bytes): a name, an RFID tag, a type or an ISO
+# time longer than this is a bug of the writer, not data.
+TEXT_LIMITS: dict[str, int] = {"time": 64, "type": 64, "name": 256, "rfid": 256}
+MAX_BATCH = 10000  # records of one write (a bigger batch would hold the database for long)
 HISTORY_LIMIT_MAX = 1_000_000
 
 # etcdata is a ';'-separated list of key;value pairs. These keys hold values of their own; any
@@ -127,23 +131,23 @@ def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
     while parts and not parts[-1]:
         parts.pop()  # tolerate a trailing ';' and an empty string
     if len(parts) % 2:
-        raise DbError(f"approach poses {etcdata!r}: expected name;x,y,yaw pairs, "
+        raise DbError(f"approach poses {_clip(etcdata)}: expected name;x,y,yaw pairs, "
                       f"got {len(parts)} ';'-separated items")
     poses: dict[str, tuple[float, float, float]] = {}
     for k in range(0, len(parts), 2):
         name, text = parts[k], parts[k + 1]
         if not name:
-            raise DbError(f"approach poses {etcdata!r}: empty robot name at item {k}")
+            raise DbError(f"approach poses {_clip(etcdata)}: empty robot name at item {k}")
         if name in RESERVED_ETCDATA_KEYS:
             continue
         values = text.split(",")
         try:
             pose = tuple(float(v) for v in values)
         except ValueError:
-            raise DbError(f"approach poses {etcdata!r}: pose of {name!r} is not numbers: "
+            raise DbError(f"approach poses {_clip(etcdata)}: pose of {name!r} is not numbers: "
                           f"{text!r}") from None
         if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-            raise DbError(f"approach poses {etcdata!r}: pose of {name!r} must be 3 finite "
+            raise DbError(f"approach poses {_clip(etcdata)}: pose of {name!r} must be 3 finite "
                           f"numbers x,y,yaw, got {text!r}")
         poses[name] = pose  # type: ignore[assignment]
     return poses
@@ -236,10 +240,15 @@ def format_deadline(seconds: float) -> str:
 
 
 def check_etcdata(type: str, etcdata: str, where: str) -> None:
-    """Reject a robot's malformed capabilities or a subtask's malformed deadline (DbError)."""
+    """Reject (DbError) what robot planning and the scheduler would fail on later: a robot's
+    malformed capabilities, a furniture's or robot's malformed approach poses, a subtask's
+    malformed deadline."""
     try:
         if type == "robot":
             capabilities_of(etcdata)
+            approach_poses(etcdata)
+        elif type == "furniture":
+            approach_poses(etcdata)
         elif type == "subtask":
             deadline_of(etcdata)
     except DbError as exc:
@@ -282,7 +291,7 @@ def check_record(rec: Any, where: str) -> dict[str, Any]:
         if kind is str:
             if not isinstance(value, str):
                 raise DbError(f"{where}: field {name!r} must be a string, got {value!r}")
-            check_text(value, where, name)
+            check_text(value, where, name, TEXT_LIMITS.get(name, MAX_TEXT_BYTES))
         elif kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise DbError(f"{where}: field {name!r} must be an integer, got {value!r}")
@@ -530,6 +539,9 @@ class Store:
         """
         if not isinstance(records, list | tuple):
             raise DbError(f"write: expected a list of records, got {type(records).__name__}")
+        if len(records) > MAX_BATCH:
+            raise DbError(f"write: a batch of {len(records)} records; at most {MAX_BATCH} a "
+                          f"batch (send them in several)")
         with self.transaction():
             for index, raw in enumerate(records):
                 rid = raw.get("id") if isinstance(raw, dict) else None

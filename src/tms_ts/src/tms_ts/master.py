@@ -15,6 +15,7 @@ from tms_ts.executor import Executor
 from tms_ts.journal import JournalWriter
 from tms_ts.prepare import PreparedTask, RequestError, field_of, prepare
 from tms_ts.scheduler import FINAL_STATES, RUNNING, Run, Scheduler
+from tms_ts.validate import check_ts_req, request_robot_id
 
 _log = logging.getLogger("tms_ts.master")
 
@@ -92,6 +93,9 @@ class TaskMaster:
 
     def request(self, req: Any) -> Accepted:
         """Check, choose a robot if asked to, journal and queue one request."""
+        problem = check_ts_req(req)  # malformed fields: rejected before the DB is asked
+        if problem is not None:
+            return Accepted(0, problem, 0, request_robot_id(req))
         # No lock around choice and submit: requests are served in parallel, so one waiting
         # for robot planning's estimates never holds up another. Two choices at the same
         # instant may not see each other's run in the queues; each still gets a capable robot.
