@@ -354,11 +354,15 @@ def test_bad_robot_id():
 
 
 def test_deep_and_long_trees_build():
-    depth = 200
+    depth = rpn.MAX_DEPTH
     text = "9001$0 " + " ".join(f"9002${i} {'+' if i % 2 else '|'}" for i in range(depth))
     m = builder.build(rpn.parse(text), 2002, NAMES)
     assert m.total == depth + 1
     assert len(set(m.labels)) == m.total
+    # a deeper tree can only be made without limits: the builder refuses it all the same
+    deeper = rpn.parse(text + " 9003$1 |", limits=rpn.NO_LIMITS)
+    with pytest.raises(rpn.RpnError, match="nesting deeper than 64"):
+        builder.build(deeper, 2002, NAMES)
     n = 2000
     m = builder.build(rpn.parse("9001$0 " + " ".join(f"9001${i} +" for i in range(1, n))),
                       2002, NAMES)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import math
 import os
 import subprocess
 import sys
@@ -104,6 +105,16 @@ def test_float_args_printed_to_round_trip():
     assert emitter.literal_number(7001.0) == "7001"
 
 
+def test_number_literals_are_exactly_the_parsed_values():
+    for value in (-0.0, 0.0, 1e-320, -1e300, 0.1, 2.0**60, -7001.0):
+        text = emitter.literal_number(value)
+        back = ast.literal_eval(text)
+        assert back == value and math.copysign(1, back) == math.copysign(1, value), text
+    assert emitter.literal_number(-0.0) == "-0.0"
+    source = emitter.emit(bound("9001$-0$-1.5 +"), 2002, NAMES)
+    assert "rp_cmdRequest(9001, 2002, [-0.0, -1.5])" in source
+
+
 @pytest.mark.parametrize("task", seeded_tasks(), ids=lambda t: f"{t['id']}_{t['name']}")
 def test_every_seeded_task_compiles_and_matches_build(task, tmp_path):
     tree = bound(task["etcdata"])
@@ -131,7 +142,7 @@ def test_parallel_blocks_use_containers_parallel(tmp_path):
 
 def test_deep_nesting_compiles(tmp_path):
     # far more than Python's 20 statically nested blocks
-    depth = 120
+    depth = rpn.MAX_DEPTH
     text = "9001$0 " + " ".join(f"9002${i} {'+' if i % 2 else '|'}" for i in range(depth))
     tree = rpn.parse(text)
     source = emitter.emit(tree, 2002, NAMES)

@@ -68,7 +68,7 @@ def test_bad_deadline_overrides_are_named(ids, secs, run, words):
 
 def test_critical_path_of_a_very_deep_tree_has_no_recursion_limit():
     text = "9007$1 " + " ".join(["9007$1 |", "9007$1 +"] * 5000)
-    t = rpn.parse(text)
+    t = rpn.parse(text, limits=rpn.NO_LIMITS)  # deeper than a task may be: the walk itself
     assert deadlines.critical_path(t, lambda i, leaf: 1.0) == 5001.0
 
 

@@ -80,10 +80,17 @@ def test_flattening_same_kind_and_keeping_other_nesting():
     assert rpn.parse(f"{toks[0]} {toks[1]} | + {toks[2]} |") == Parallel((a, b, c))
 
 
+def alternating(depth: int) -> str:
+    """A task nested ``depth`` levels deep: series and parallel blocks alternate."""
+    return "9001$0 " + " ".join(f"9002${i} {'+' if i % 2 else '|'}" for i in range(depth))
+
+
 def test_deep_nesting_has_no_recursion_limit():
-    depth = 3000  # alternating series/parallel, far beyond Python's recursion limit
-    text = "9001$0 " + " ".join(f"9002${i} {'+' if i % 2 else '|'}" for i in range(depth))
-    tree = rpn.parse(text)
+    # the parser itself is iterative: without limits it reads far beyond Python's recursion
+    # limit (the default limits refuse this depth, see test_depth_limit)
+    depth = 3000
+    text = alternating(depth)
+    tree = rpn.parse(text, limits=rpn.NO_LIMITS)
     assert len(rpn.leaves(tree)) == depth + 1
     assert rpn.to_rpn(tree) == text
     bound = rpn.bind(tree, {})
@@ -92,17 +99,112 @@ def test_deep_nesting_has_no_recursion_limit():
     while not isinstance(node, Subtask):
         node, levels = node.children[0], levels + 1
     assert levels == depth
+    assert rpn.measure(tree) == (depth, depth // 2 + 1, depth + 1)
 
 
 def test_long_string_no_fixed_stack():
-    n = 10_000
+    n = rpn.MAX_SUBTASKS  # the longest task the limits allow
     right_heavy = " ".join(f"9001${i}" for i in range(n)) + " +" * (n - 1)
     tree = rpn.parse(right_heavy)
     assert isinstance(tree, Series) and len(tree.children) == n
     assert [s.args[0] for s in rpn.leaves(tree)] == [float(i) for i in range(n)]
     chain = "9001$0 " + " ".join(f"9002${i} |" for i in range(1, n))
-    tree = rpn.parse(chain)
+    tree = rpn.parse(chain, limits=rpn.NO_LIMITS)
     assert isinstance(tree, Parallel) and len(tree.children) == n
+
+
+# ------------------------------------------------------------------------------- limits
+
+def test_depth_limit():
+    assert rpn.measure(rpn.parse(alternating(rpn.MAX_DEPTH)))[0] == rpn.MAX_DEPTH == 64
+    with pytest.raises(RpnError) as err:
+        rpn.parse(alternating(10_000))
+    # pair i ends at token 2i + 3 and makes the tree i + 1 deep: 65 levels at pair 64
+    assert (err.value.position, err.value.token) == (131, "|")
+    assert str(err.value).startswith("token 131 '|': nesting deeper than 64 levels")
+    assert "rpn.MAX_DEPTH" in str(err.value)
+
+
+def test_depth_limit_counts_the_series_of_one_at_the_root():
+    deepest = "9001$0 " + " ".join(f"9002${i} {'|' if i % 2 else '+'}"
+                                   for i in range(rpn.MAX_DEPTH))  # a parallel block at the top
+    assert rpn.measure(rpn.parse(deepest))[0] == rpn.MAX_DEPTH
+    with pytest.raises(RpnError, match="nesting deeper") as err:
+        rpn.parse(deepest + " +")  # a series around it: one level more
+    assert err.value.position == 2 * rpn.MAX_DEPTH + 2 and err.value.token == "+"
+    # ... unless a later join unwraps that series of one again
+    assert rpn.measure(rpn.parse(deepest + " + 9003$1 |"))[0] == rpn.MAX_DEPTH
+
+
+def test_size_limits():
+    with pytest.raises(RpnError) as err:
+        rpn.parse("9001$1 " * 100_000)
+    assert err.value.position == rpn.MAX_SUBTASKS + 1 and "more than 10000 subtasks" in str(
+        err.value)
+    with pytest.raises(RpnError) as err:
+        rpn.parse("9001$1 " + "+ " * 100_000)
+    assert err.value.position == rpn.MAX_TOKENS + 1 and err.value.token == "+"
+    assert "more than 20000 tokens" in str(err.value)
+
+
+def test_parallel_limit():
+    widest = "9001$0 " + " ".join(f"9002${i} |" for i in range(1, rpn.MAX_PARALLEL))
+    assert rpn.measure(rpn.parse(widest))[1] == rpn.MAX_PARALLEL
+    with pytest.raises(RpnError) as err:
+        rpn.parse(widest + " 9003$1 |")
+    assert err.value.position == 2 * rpn.MAX_PARALLEL + 1 and err.value.token == "|"
+    assert "more than 100 subtasks would run at the same time" in str(err.value)
+    # in series they do not run together: no limit but the number of subtasks
+    two = f"{widest} {widest} +"
+    assert rpn.measure(rpn.parse(two))[1] == rpn.MAX_PARALLEL
+    # widths add up across nested blocks
+    with pytest.raises(RpnError, match="at the same time"):
+        rpn.parse(f"{widest} 9004$1 9005$1 + |")
+
+
+@pytest.mark.parametrize(("text", "part"), [
+    ("9001$" + "$".join(["1"] * 33), "33 arguments, more than 32"),
+    ("9001$" + "$".join(["1"] * 10_000), "characters long, more than 1024"),
+    ("9001$" + "1" * 1_000_000, "1000005 characters long"),
+    ("9" * 900 + "$1", "is outside 9001-9999"),
+])
+def test_long_tokens_are_refused(text, part):
+    with pytest.raises(RpnError) as err:
+        rpn.parse(text)
+    assert err.value.position == 1 and err.value.token == text
+    assert part in str(err.value) and len(str(err.value)) < 300
+
+
+def test_long_digit_runs_without_limits_stay_linear():
+    # int() refuses over 4300 digits and the old number pattern backtracked quadratically
+    with pytest.raises(RpnError, match="is outside"):
+        rpn.parse("9" * 5000 + "$1", limits=rpn.NO_LIMITS)
+    with pytest.raises(RpnError, match="is not a number"):
+        rpn.parse("9001$" + "1" * 200_000 + "x", limits=rpn.NO_LIMITS)
+    digits = "0." + "1" * 5000
+    assert rpn.leaves(rpn.parse("9001$" + digits, limits=rpn.NO_LIMITS))[0].args == (
+        float(digits),)
+
+
+def test_check_limits_on_hand_made_trees():
+    leaf = Subtask(9001, (1.0,))
+    deep: rpn.Node = leaf
+    for _ in range(rpn.MAX_DEPTH + 1):  # same-kind nesting is not flattened by hand
+        deep = Series((deep,))
+    with pytest.raises(RpnError, match="nesting deeper than 64"):
+        rpn.check_limits(deep)
+    rpn.check_limits(deep.children[0])
+    with pytest.raises(RpnError, match="at the same time"):
+        rpn.check_limits(Series((leaf, Parallel((leaf,) * 101))))
+    with pytest.raises(RpnError, match="more than 10000 subtasks"):
+        rpn.check_limits(Series((leaf,) * 10_001))
+    with pytest.raises(RpnError, match="not a task tree node"):
+        rpn.check_limits(Series(("9001$1",)))  # type: ignore[arg-type]
+    empty: rpn.Node = Series(())
+    for _ in range(rpn.MAX_DEPTH):
+        empty = Parallel((empty,))
+    with pytest.raises(RpnError, match="nesting deeper"):
+        rpn.check_limits(empty)
 
 
 def test_placeholders_and_bind():
@@ -130,6 +232,16 @@ def test_bind_rejects_non_numbers(value):
     with pytest.raises(RpnError) as err:
         rpn.bind(rpn.parse("9001$oid +"), {"oid": value})
     assert "'oid'" in str(err.value) and err.value.position == 1
+
+
+def test_errors_after_parsing_quote_the_token_as_written():
+    tree = rpn.parse("9001$oid 9010$2.50 +")
+    with pytest.raises(RpnError) as err:
+        rpn.check_subtasks(tree, {9001})
+    assert err.value.token == "9010$2.50" and err.value.position == 2
+    with pytest.raises(RpnError) as err:
+        rpn.bind(rpn.parse("9001$1.0 9003$uid +"), {})
+    assert err.value.token == "9003$uid"
 
 
 def test_check_subtasks_and_known_ids():

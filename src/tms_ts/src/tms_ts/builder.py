@@ -68,7 +68,7 @@ class Machine:
 
 def _base_label(name: str | None, subtask_id: int) -> str:
     # labels become smach paths and Python literals: keep them to identifier characters
-    text = re.sub(r"[^A-Za-z0-9_]+", "_", name or "").strip("_")[:MAX_LABEL]
+    text = re.sub(r"[^A-Za-z0-9_]+", "_", str(name or "")).strip("_")[:MAX_LABEL]
     return text or f"subtask_{subtask_id}"
 
 
@@ -97,7 +97,7 @@ def _check_leaf(leaf: Subtask) -> None:
     if (type(sid) is int and rpn.SUBTASK_ID_MIN <= sid <= rpn.SUBTASK_ID_MAX and args
             and all(type(a) is float and math.isfinite(a) for a in args)):
         return  # the usual case, checked cheaply
-    token = "$".join([str(sid)] + [str(a) for a in args])
+    token = leaf.token or "$".join([str(sid)] + [str(a) for a in args])
     if isinstance(sid, bool) or not isinstance(sid, int) or not (
             rpn.SUBTASK_ID_MIN <= sid <= rpn.SUBTASK_ID_MAX):
         raise RpnError(f"subtask id {sid!r} is outside "
@@ -113,11 +113,16 @@ def _check_leaf(leaf: Subtask) -> None:
 
 
 def plan(tree: rpn.Node, names: dict[int, str]) -> Plan:
-    """Lay ``tree`` out as containers with unique labels (iterative: any depth).
+    """Lay ``tree`` out as containers with unique labels (iterative).
 
     The root is always a series: a lone subtask or a parallel block becomes its only child.
-    Raises :class:`~tms_ts.rpn.RpnError` for unbound placeholders, bad ids or empty blocks.
+    Raises :class:`~tms_ts.rpn.RpnError` for unbound placeholders, bad ids, empty blocks and
+    trees over :data:`tms_ts.rpn.LIMITS` (SMACH executes and preempts nested containers
+    recursively, so depth is bounded here even for trees made by hand).
     """
+    if not isinstance(tree, Subtask | Series | Parallel):
+        raise RpnError(f"not a task tree node: {type(tree).__name__}")
+    rpn.check_limits(tree)
     label = _Labeller()
     root = Block(False, None)
     top = tree.children if isinstance(tree, Series) else (tree,)

@@ -5,9 +5,13 @@ The script builds exactly the machine :func:`tms_ts.builder.build` builds (same 
 from :mod:`tms_ts.service_state`); run as ``__main__`` it executes the task once against
 ``rp_cmd``, prints the outcome and exits 0 on success, 1 otherwise.
 
-Safety: every value written into the code is a number, a label made of identifier characters and
-written with ``repr``, or a ``repr``'d string constant; text from the database only reaches a
-comment after it is reduced to a safe character set.
+Safety: the code is generated from parsed values, never by pasting input text into it. Every
+value written into the code is a number (``int()`` / ``float()`` of a parsed value, printed by
+:func:`literal_number`), a label made of identifier characters written with ``repr``, or a
+``repr``'d string constant (TASK_NAME, TASK_STRING with its whitespace normalised, SERVICE);
+text from the database reaches a comment only after it is reduced to the characters
+``A-Za-z0-9_.,:;$+|= -``. Trees over :data:`tms_ts.rpn.LIMITS` are refused (by
+:func:`tms_ts.builder.plan`).
 
 Containers are built one after another, children first, each in its own flat ``with`` block, so
 any nesting depth compiles (Python allows only 20 statically nested blocks).
@@ -28,10 +32,13 @@ MAX_LINE = 100
 
 
 def literal_number(value: float) -> str:
-    """A number as a Python literal: integral values as ints (7001), others with repr."""
+    """A number as a Python literal: integral values as ints (7001), others with repr; the
+    literal evaluates to exactly ``value`` (even -0.0)."""
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f"{value!r} is not a finite number")
+    if value == 0 and math.copysign(1.0, value) < 0:
+        return "-0.0"
     return format_number(value)
 
 
@@ -91,7 +98,8 @@ def _leaf_call(leaf: Subtask, robot_id: int, service_name: str, indent: str) -> 
     """The paper's ``ServiceState(...)`` expression, broken over lines only when too long."""
     args = [literal_number(a) for a in leaf.args]
     head = f"ServiceState({service_name!r}, rp_cmd,"
-    call = f"request = rp_cmdRequest({leaf.subtask_id}, {robot_id}, ["
+    # int(): only the number itself reaches the code, whatever int subclass came in
+    call = f"request = rp_cmdRequest({int(leaf.subtask_id)}, {int(robot_id)}, ["
     one = f"{indent}{head} {call}{', '.join(args)}]))"
     if len(one) + 1 <= MAX_LINE:  # +1 for the ',' or ')' that follows
         return [one]
@@ -219,6 +227,8 @@ def emit(tree: Node, robot_id: int, names: dict[int, str], *, task_id: int | Non
         raise ValueError(f"task_id {task_id!r} is not an integer")
     if not isinstance(service_name, str) or not service_name:
         raise ValueError(f"service_name {service_name!r} is not a service name")
+    robot_id = int(robot_id)
+    task_id = int(task_id) if task_id is not None else None
     layout = plan(tree, names)
     text = rpn if isinstance(rpn, str) and rpn.strip() else to_rpn(tree)
     task = f"{task_id}" if task_id is not None else "(no id)"

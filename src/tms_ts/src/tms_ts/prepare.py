@@ -84,11 +84,10 @@ def prepare(request: Any, lookup: Lookup,
         raise RequestError(f"task {task_id} ({task_name}): {exc}") from None
 
     names = lookup.subtask_names()
-    for leaf in rpn.leaves(tree):
-        if leaf.subtask_id not in names:
-            raise RequestError(
-                f"task {task_id} ({task_name}): subtask {leaf.subtask_id} at token "
-                f"{leaf.position} is not in the database")
+    try:
+        rpn.check_subtasks(tree, set(names))
+    except rpn.RpnError as exc:
+        raise RequestError(f"task {task_id} ({task_name}): {exc}") from None
 
     for fname, etype in ID_FIELDS.items():
         value = int(field_of(request, fname, 0))
