@@ -9,6 +9,8 @@ rospy node is needed. The bringup uses it like this::
     ...start the nodes...
     rec.unconnected(10.0)          # every publisher of a recorded topic is connected
     ...run...
+    rec.watch(print)               # optional: a recorder that dies is noticed, repaired, restarted
+    ...run...
     report = rec.stop()            # closes the bag; no .bag.active left
 
 and, at the next start, ``repair_active(bags)`` for the ``.bag.active`` files a crash left.
@@ -44,8 +46,10 @@ import re
 import shutil
 import signal
 import subprocess
+import threading
 import time
 import xmlrpc.client
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -441,6 +445,14 @@ def repair_one(active: Path, timeout: float = 120.0,
                 and active.stat().st_size > _EMPTY_ACTIVE:
             # reindex "succeeded" but found nothing in a file that holds more than headers
             summary, errors = None, "no chunk rosbag reindex could read"
+        # bagdata.salvage reads it record by record: a cut inside a chunk, a damaged header or
+        # index make rosbag reindex give up or drop a chunk; the repair that keeps more wins
+        rescued = _salvage(active, work / "salvaged" / f"{stem}.bag")
+        if rescued is not None and (summary is None or rescued[0][0] > summary[0]):
+            how = ("rosbag reindex could not read it" if summary is None else
+                   f"rosbag reindex kept {summary[0]} messages")
+            (summary, out), salvaged = rescued, rescued[0][0]
+            reason += f"; {how}, salvaged record by record"
         if summary is None:
             os.replace(active, broken)
             errors = (errors or "").replace(str(work / "out" / name), str(active)).replace(
@@ -461,6 +473,20 @@ def repair_one(active: Path, timeout: float = 120.0,
         shutil.rmtree(work, ignore_errors=True)
 
 
+def _salvage(src: Path, out: Path) -> tuple[tuple[int, float | None, float | None], Path] | None:
+    """``bagdata.salvage`` of ``src`` into ``out``: (summary, out) if it recovered messages
+    that Debian's rosbag reads back, else None."""
+    from tms_bringup.bagdata import BagError, salvage
+
+    try:
+        out.parent.mkdir(exist_ok=True)
+        if salvage(src, out).messages == 0:
+            return None
+        return bag_summary(out), out
+    except (BagError, ValueError, OSError):
+        return None
+
+
 def _reindex(src: Path, outdir: Path, deadline: float, env: dict | None
              ) -> tuple[tuple[int, float | None, float | None] | None, Path, str | None]:
     """``rosbag reindex --output-dir outdir src`` and read the result: (summary or None, output
@@ -471,7 +497,8 @@ def _reindex(src: Path, outdir: Path, deadline: float, env: dict | None
         proc = subprocess.run(
             ["rosbag", "reindex", "-q", "--output-dir", str(outdir), str(src)],
             capture_output=True, text=True, timeout=max(0.1, deadline - time.monotonic()),
-            env=env, stdin=subprocess.DEVNULL)
+            env=env, stdin=subprocess.DEVNULL,
+            start_new_session=True)  # a Ctrl-C of the bringup must not cut a repair short
     except subprocess.TimeoutExpired:
         return None, out, None
     # its exit code is 0 even when it fails: look for its ERROR lines and read what it wrote
@@ -547,6 +574,14 @@ class Recorder:
         self.active_path = self.bag_path.with_name(self.bag_path.name + ".active")
         self._proc: subprocess.Popen | None = None
         self._log = None
+        self._first = self.bag_path  # later parts after a restart are named from it
+        # the bags of the parts that ended before the current one (a restart after a death)
+        self.segments: list[Path] = []
+        self.restarts = 0
+        self._lock = threading.RLock()  # the watch and stop() never handle the process together
+        self._stopping = threading.Event()
+        self._watch: threading.Thread | None = None
+        self._dead: Path | None = None  # the bag of the part whose recorder died
 
     # -- state
 
@@ -559,6 +594,15 @@ class Recorder:
     def running(self) -> bool:
         """Whether any process of the recorder's group still runs."""
         return self._proc is not None and bool(self._alive())
+
+    def alive(self) -> bool:
+        """Whether the recorder still records: its ``rosbag`` wrapper runs (it ends right after
+        the recorder it started), or else any process of its group does. False before start()."""
+        if self._proc is None:
+            return False
+        if self._proc.poll() is None:
+            return True
+        return bool(_group_alive(self._proc.pid))
 
     def _alive(self) -> list[int]:
         if self._proc is None:
@@ -591,6 +635,7 @@ class Recorder:
             if p.exists():
                 raise FileExistsError(f"Recorder: {p} exists already; not overwriting it")
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        self._forget_dead_node()  # a recorder of this name killed earlier (by a crash)
         cmd = ["rosbag", "record", "-O", str(self.bag_path), f"--chunksize={self.chunksize_kb}",
                f"__name:={self.node.rsplit('/', 1)[1]}", *self.topics]
         self._log = open(self.log_path, "ab")  # noqa: SIM115 - the child writes it until stop()
@@ -617,7 +662,8 @@ class Recorder:
                 missing = [t for t in self.topics if t not in mine]
             except Exception:  # noqa: BLE001 - master not up yet or busy: try again
                 pass
-            if not missing or time.monotonic() >= deadline or not self.running:
+            if not missing or time.monotonic() >= deadline or not self.running \
+                    or self._stopping.is_set():
                 return missing
             time.sleep(0.05)
 
@@ -682,11 +728,145 @@ class Recorder:
                     missing.append(f"{topic} <- {node}")
         return sorted(missing)
 
+    # -- watch
+
+    def watch(self, report: Callable[[str], None], *, interval: float = 0.5,
+              restart: bool = True, max_restarts: int = 3,
+              subscribe_timeout: float = 10.0) -> None:
+        """Watch the started recorder from a daemon thread until ``stop()``.
+
+        When it dies on its own (killed, crashed) its bag is repaired at once and ``report`` gets
+        the repair's line (``recovered <bag>: ...``); with ``restart`` a new ``rosbag record``
+        then continues in ``<stem>_2.bag`` (``_3`` ...; at most ``max_restarts`` times) and
+        ``report`` gets a second line, so the rest of the run is recorded too. What was
+        published between the death and the new recorder's subscription is in no bag.
+        Detection takes at most ``interval`` s (plus a /proc scan of the recorder's group).
+        """
+        if self._proc is None:
+            raise RuntimeError(f"Recorder for {self.bag_path}: watch() before start()")
+        if self._watch is not None:
+            raise RuntimeError(f"Recorder for {self.bag_path} is already watched")
+        if not interval > 0:
+            raise ValueError(f"Recorder.watch: interval must be > 0, got {interval!r}")
+
+        def say(text: str) -> None:
+            try:
+                report(text)
+            except Exception:  # noqa: BLE001 - a failing reporter must not end the watch
+                pass
+
+        def run() -> None:
+            while not self._stopping.wait(interval):
+                with self._lock:
+                    if self._stopping.is_set() or self.alive():
+                        continue
+                    text = self._repair_dead()
+                say(text)  # first: the repair is what matters, the restart takes a while
+                if not restart:
+                    return
+                if self.restarts >= max_restarts:
+                    say(f"the recorder died {self.restarts + 1} times; not restarting it: the "
+                        "rest of this run is not recorded")
+                    return
+                with self._lock:
+                    if self._stopping.is_set():
+                        return
+                    text, going = self._restart(subscribe_timeout)
+                say(text)
+                if not going:
+                    return
+
+        self._watch = threading.Thread(target=run, name=f"watch {self.node}", daemon=True)
+        self._watch.start()
+
+    def _repair_dead(self) -> str:
+        """The recorder died: close its log, repair its bag; the line that says so."""
+        self._close_log()
+        # the wrapper's exit code says nothing (it exits 0 whatever ended its recorder)
+        dead = self._finish("died")
+        self._report_log(dead)
+        if dead.path.name.endswith(".bag"):
+            self.bag_path = dead.path  # what stop() reports if no new part starts
+        self._dead = dead.path
+        return dead.message
+
+    def _restart(self, subscribe_timeout: float) -> tuple[str, bool]:
+        """A new ``rosbag record`` into the next part's bag; (the line that says so, ok?)."""
+        prev, dead = self._proc, self._dead
+        self.segments.append(dead)
+        self.restarts += 1
+        n = self.restarts + 1
+        while True:
+            part = self._first.with_name(f"{self._first.stem}_{n}.bag")
+            if not (part.exists() or part.with_name(part.name + ".active").exists()):
+                break
+            n += 1
+        self.bag_path, self._proc = part, None
+        self.active_path = part.with_name(part.name + ".active")
+        self.log_path = part.with_name(part.name + ".log")
+        try:
+            self.start()
+        except (OSError, RuntimeError) as ex:
+            self.segments.pop()
+            self.bag_path, self._proc = dead, prev
+            return f"cannot restart the recorder: {ex}", False
+        missing = self.wait_subscribed(subscribe_timeout)
+        if not self.alive():
+            return f"the restarted recorder for {part.name} died at once", False
+        if missing:
+            return (f"recorder restarted: recording on in {part.name}, but not yet subscribed "
+                    f"to {', '.join(missing)}"), True
+        return f"recorder restarted: recording on in {part.name}", True
+
+    def _forget_dead_node(self) -> None:
+        """Drop the dead recorder's registrations at the master: a new node of the same name
+        makes the master call the old address, which the OS may have given to another node."""
+        try:
+            master = _master(self.node, self._master_uri())
+            api = master.lookupNode(self.node)
+        except Exception:  # noqa: BLE001 - not registered (or no master): nothing to drop
+            return
+        try:
+            code, _, name = _proxy(api).getName("/tms_recorder_probe")
+            if code == 1 and name == self.node:
+                return  # it answers as itself: alive (a new one replaces it the ROS way)
+        except (OSError, xmlrpc.client.Error, http.client.HTTPException):
+            pass  # dead; or its port now belongs to another node, which must not be shut down
+        try:
+            pubs, subs, srvs = master.getSystemState()
+            for topic, nodes in subs:
+                if self.node in nodes:
+                    master.unregisterSubscriber(topic, api)
+            for topic, nodes in pubs:
+                if self.node in nodes:
+                    master.unregisterPublisher(topic, api)
+            for srv, nodes in srvs:
+                if self.node in nodes:
+                    master.unregisterService(srv, master.lookupService(srv))
+        except Exception:  # noqa: BLE001 - best effort: the master copes with a stale entry
+            pass
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
     # -- stop
 
     def stop(self, timeout: float = 10.0) -> StopReport:
         """SIGINT the recorder (it closes the bag), escalate to SIGTERM / SIGKILL if it does not
-        end within ``timeout`` s, repair a ``.bag.active`` left behind, report."""
+        end within ``timeout`` s, repair a ``.bag.active`` left behind, report. Ends the watch."""
+        self._stopping.set()
+        with self._lock:
+            report = self._stop(timeout)
+        if self._watch is not None and self._watch is not threading.current_thread():
+            self._watch.join(5.0)
+        if self.segments:
+            report.message += (f"; earlier part{'s' if len(self.segments) > 1 else ''} "
+                               f"(the recorder died): {', '.join(p.name for p in self.segments)}")
+        return report
+
+    def _stop(self, timeout: float) -> StopReport:
         if self._proc is None:
             return StopReport(self.bag_path, False, message=(
                 f"recorder for {self.bag_path.name} was never started"))
@@ -701,6 +881,8 @@ class Recorder:
                     how = "killed"
                     _signal_group(pgid, signal.SIGKILL)
                     self._gone_within(3.0)
+        elif self._dead is not None and self._dead == self.bag_path:
+            how = "died while recording; its bag was repaired then"  # by the watch
         else:
             how = f"exited by itself (code {self._proc.returncode})"
         if self._proc.poll() is None:
@@ -708,9 +890,7 @@ class Recorder:
                 self._proc.wait(1.0)
             except subprocess.TimeoutExpired:
                 pass
-        if self._log is not None:
-            self._log.close()
-            self._log = None
+        self._close_log()
         report = self._finish(how)
         self._report_log(report)
         return report
@@ -719,7 +899,8 @@ class Recorder:
         if self.active_path.exists():
             reason = {"interrupted": "bag was not closed by the recorder",
                       "terminated": "bag was not closed: the recorder ignored SIGINT",
-                      "killed": "bag was not closed: the recorder was killed"}.get(
+                      "killed": "bag was not closed: the recorder was killed",
+                      "died": "bag was not closed: rosbag record died while recording"}.get(
                 how, f"bag was not closed: the recorder {how}")
             rep = repair_one(self.active_path, reason=reason, env=self.env)
             if rep.ok:

@@ -7,7 +7,9 @@ odometry and objects; the recorded writes of the other writers (robot planning's
 an object now held, then handed over) are re-sent at their recorded times. The run's task
 timeline is printed as it plays. At the end the replayed DB is compared with the state the
 original run left (its recorded writes applied in order): poses to 1 mm and 0.1 deg, place and
-state exactly. Exits 0 if every bag's state matched, 1 if one did not, 2 for unusable input.
+state exactly. Exits 0 if every bag's state matched, 1 if one did not, 2 for unusable input (one
+line per bag saying what is wrong with it; ``--repair`` recovers what a truncated, unindexed or
+damaged bag still holds into ``<stem>.repaired.bag`` and replays that).
 """
 from __future__ import annotations
 
@@ -23,6 +25,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tms_bringup.bagdata import BagError, check_bag, repaired_name, salvage
+
+# BagError kinds that mean "a bag, but damaged" (the message says how)
+_DAMAGED = ("header", "unindexed", "truncated", "index", "data")
 # writers whose DB writes a replay rebuilds itself (from the recorded sensor topics)
 SENSING_NODES = ("/tms_ss_vicon", "/tms_ss_ic")
 NOT_PLAYED = ("/tms_db_data", "/clock", "/rosout", "/rosout_agg")
@@ -41,48 +47,75 @@ class RecordedRun:
     end: float
     topics: list[str]
     writes: list[tuple[float, str, list[dict[str, Any]]]] = field(default_factory=list)
+    note: str = ""  # what --repair did ('' if the bag was read as it is)
 
     @property
     def duration(self) -> float:
         return self.end - self.start
 
 
-def load_recorded(path: Path) -> RecordedRun:
-    """Topics, time span and DB writes (bag time, writer, records) of a bag (rosbag API)."""
+def _problem(exc: BagError) -> ReplayError:
+    if exc.kind in _DAMAGED:
+        fix = f"; {exc.fix}" if exc.fix else ""
+        return ReplayError(f"{exc.path}: not a readable ROS 1 bag: {exc.problem}{fix}")
+    return ReplayError(str(exc))
+
+
+def load_recorded(path: Path, repair: bool = False) -> RecordedRun:
+    """Topics, time span and DB writes (bag time, writer, records) of a bag (rosbag API).
+    ReplayError naming the file and what is wrong; with ``repair`` a damaged bag is first
+    recovered into ``repaired_name(path)`` (``bagdata.salvage``) and that is read."""
+    path = Path(path)
+    note = ""
+    if path.name.endswith(".active") and path.is_file() and not repair:
+        raise ReplayError(f"{path}: the recording was not closed; run the bringup once (it "
+                          f"repairs such files), `rosbag reindex` it, or pass --repair")
+    try:
+        check_bag(path)
+    except BagError as exc:
+        if not (repair and exc.repairable):
+            raise _problem(exc) from None
+        out = repaired_name(path)
+        try:
+            done = salvage(path, out)
+            check_bag(out)
+        except BagError as err:
+            raise ReplayError(f"{path}: {exc.problem}; --repair failed: {err.problem}") from None
+        note = f"{path}: {exc.problem}; {done.summary()}"
+        path = out
+    try:
+        run = _read_recorded(path)
+    except ReplayError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - rosbag's reader raises all sorts on bad data
+        raise ReplayError(f"{path}: not a readable ROS 1 bag ({type(exc).__name__}: "
+                          f"{exc})") from None
+    run.note = note
+    return run
+
+
+def _read_recorded(path: Path) -> RecordedRun:
     import rosbag
 
     from tms_db.client import to_record
 
-    if not path.exists():
-        raise ReplayError(f"{path}: no such file")
-    if path.is_dir():
-        raise ReplayError(f"{path}: a directory, not a ROS 1 bag")
-    if path.name.endswith(".active"):
-        raise ReplayError(f"{path}: the recording was not closed; run the bringup once (it "
-                          f"repairs such files) or `rosbag reindex` it first")
-    if path.stat().st_size == 0:
-        raise ReplayError(f"{path}: empty file")
-    try:
-        with rosbag.Bag(str(path)) as bag:
-            info = bag.get_type_and_topic_info()
-            topics = sorted(info.topics)
-            if "/tms_ts/task_status" not in topics and not any(
-                    t.startswith("/vicon/") for t in topics):
-                raise ReplayError(f"{path}: no ROS-TMS topics in this bag (it has "
-                                  f"{', '.join(topics[:6]) or 'no topics'})")
-            run = RecordedRun(path, bag.get_start_time(), bag.get_end_time(), topics)
-            for _topic, msg, t, header in bag.read_messages(
-                    topics=["/tms_db_data"], return_connection_header=True):
-                caller = header.get("callerid", b"")
-                if isinstance(caller, bytes):  # rosbag gives header values as bytes
-                    caller = caller.decode(errors="replace")
-                run.writes.append((t.to_sec(), caller, [to_record(m) for m in msg.tmsdb]))
-            return run
-    except ReplayError:
-        raise
-    except (rosbag.ROSBagException, rosbag.ROSBagFormatException, OSError, ValueError,
-            KeyError, IndexError) as exc:  # rosbag's parser raises several kinds on bad files
-        raise ReplayError(f"{path}: not a readable ROS 1 bag ({exc})") from None
+    with rosbag.Bag(str(path)) as bag:
+        info = bag.get_type_and_topic_info()
+        topics = sorted(info.topics)
+        if "/tms_ts/task_status" not in topics and not any(
+                t.startswith("/vicon/") for t in topics):
+            raise ReplayError(f"{path}: no ROS-TMS topics in this bag (it has "
+                              f"{', '.join(topics[:6]) or 'no topics'})")
+        if bag.get_message_count() == 0:
+            raise ReplayError(f"{path}: the bag holds no messages")
+        run = RecordedRun(path, bag.get_start_time(), bag.get_end_time(), topics)
+        for _topic, msg, t, header in bag.read_messages(
+                topics=["/tms_db_data"], return_connection_header=True):
+            caller = header.get("callerid", b"")
+            if isinstance(caller, bytes):  # rosbag gives header values as bytes
+                caller = caller.decode(errors="replace")
+            run.writes.append((t.to_sec(), caller, [to_record(m) for m in msg.tmsdb]))
+        return run
 
 
 class Timeline:
@@ -219,14 +252,24 @@ def main(argv: list[str] | None = None) -> int:
                    help="use ROS_MASTER_URI instead of a private master")
     p.add_argument("--timeout", type=float, default=120.0,
                    help="wall seconds beyond the bag's own duration before giving up")
+    p.add_argument("--repair", action="store_true",
+                   help="a truncated, unindexed (.bag.active) or damaged bag: recover what it "
+                        "still holds into <stem>.repaired.bag beside it and replay that")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     if not (args.rate > 0):
         print("replay: --rate must be > 0", file=sys.stderr)
         return 2
-    try:
-        runs = [load_recorded(Path(b)) for b in args.bags]
-    except ReplayError as exc:
-        print(f"replay: {exc}", file=sys.stderr)
+    runs, bad = [], 0
+    for b in args.bags:  # every bag checked before anything starts: one line per bad one
+        try:
+            runs.append(load_recorded(Path(b), repair=args.repair))
+        except ReplayError as exc:
+            print(f"replay: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        if runs[-1].note:
+            print(f"replay: {runs[-1].note}", flush=True)
+    if bad:
         return 2
     work_tmp = None if args.work_dir else tempfile.TemporaryDirectory(prefix="tms_replay_")
     work = Path(args.work_dir or work_tmp.name)

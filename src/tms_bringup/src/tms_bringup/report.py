@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from tms_bringup.bagdata import BagError, BagRun, Snapshot, read_bag
+from tms_bringup.bagdata import BagError, BagRun, Snapshot, read_bag, repaired_name, salvage
 from tms_bringup.metrics import UNFINISHED, RunSummary, run_summaries, vicon_until
 
 __all__ = ["OUTCOME_COLOURS", "build_report", "fmt_metres", "fmt_seconds", "main"]
@@ -518,13 +518,15 @@ def _section(bag: BagRun, index: int, files: _Files, many: bool) -> tuple[str, s
     return anchor, "\n".join(parts)
 
 
-def build_report(bags: Sequence[Path | str], out_dir: Path | str | None = None) -> Path:
-    """Write the report folder of ``bags`` (default ``<first bag stem>_report/`` beside the
-    first bag) and return its index.html. BagError for a bag that cannot be read."""
-    paths = [Path(b) for b in bags]
-    if not paths:
-        raise BagError("no bag given")
-    data = [read_bag(p) for p in paths]  # every bag read before anything is written
+def build_report(bags: Sequence[Path | str | BagRun], out_dir: Path | str | None = None) -> Path:
+    """Write the report folder of ``bags`` (paths, or bags already read with ``read_bag``;
+    default ``<first bag stem>_report/`` beside the first bag) and return its index.html.
+    BagError for a bag that cannot be read."""
+    if not bags:
+        raise BagError("no bag given", kind="missing")
+    # every bag read before anything is written
+    data = [b if isinstance(b, BagRun) else read_bag(b) for b in bags]
+    paths = [b.path for b in data]
     out = Path(out_dir) if out_dir is not None else (
         paths[0].parent / f"{_stem(paths[0])}_report")
     out.mkdir(parents=True, exist_ok=True)
@@ -555,14 +557,48 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bag file(s); several give one page with a section per bag")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="report folder (default: <first bag stem>_report/ beside the first bag)")
+    p.add_argument("--repair", action="store_true",
+                   help="a truncated, unindexed (.bag.active) or damaged bag: recover what it "
+                        "still holds into <stem>.repaired.bag beside it and report that")
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry: prints ``report: <index.html>``; 2 with a message for unusable input."""
-    args = build_parser().parse_args(argv)
+def read_or_repair(path: Path, repair: bool) -> tuple[BagRun, str]:
+    """``read_bag(path)``; with ``repair``, a bag ``salvage`` can help is recovered into
+    ``repaired_name(path)`` and that is read. Returns the run and a note ('' if not repaired).
+    BagError (the original problem) otherwise."""
     try:
-        index = build_report(args.bags, args.out)
+        return read_bag(path), ""
+    except BagError as exc:
+        if not (repair and exc.repairable):
+            raise
+        out = repaired_name(path)
+        try:
+            done = salvage(path, out)
+        except BagError as err:  # e.g. the folder is not writable
+            raise BagError(f"{path}: {exc.problem}; --repair failed: {err.problem}",
+                           kind=exc.kind, path=path) from None
+        return read_bag(out), f"{path}: {exc.problem}; {done.summary()}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry: prints ``report: <index.html>``; 2 with one line per unusable bag."""
+    args = build_parser().parse_args(argv)
+    runs, bad = [], 0
+    for path in args.bags:
+        try:
+            run, note = read_or_repair(path, args.repair)
+        except BagError as exc:
+            print(f"report: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        if note:
+            print(f"report: {note}")
+        runs.append(run)
+    if bad:
+        return 2
+    try:
+        index = build_report(runs, args.out)
     except BagError as exc:
         print(f"report: {exc}", file=sys.stderr)
         return 2
