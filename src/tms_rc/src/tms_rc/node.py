@@ -5,6 +5,10 @@ Each node commands its robot only through ``/R/cmd_vel`` and ``/tms_sim/set_join
 reads ``/R/odom`` and ``/R/joint_states``. rospy serves every service connection in a thread of
 its own, so a stop sent by another client interrupts a motion in progress.
 
+Motion commands are leased to their caller's connection (:mod:`tms_rc.lease`): if the caller
+(robot planning) dies or hangs up while its move runs, the move stops at once, and a command whose
+caller hung up before it started (one that queued while this controller was hung) is not executed.
+
 Parameters (private; times in sim seconds unless marked wall):
   ~robot (smartpal5_1 / kxp), ~motion_timeout 60, ~pause_timeout 60, ~stall_time 2,
   ~clock_guard 5 (wall: no odometry/joint states for this long = the simulator is not running),
@@ -19,9 +23,11 @@ base_controller (one process for many bases): ~scenario (its robots without hand
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import rospy
@@ -39,14 +45,19 @@ from tms_msg_rc.srv import (
 )
 from tms_msg_sim.srv import SetJointTargets, SetJointTargetsRequest
 from tms_rc.joints import JointCommandError, JointGroup, JointLimit, parse_urdf_limits
+from tms_rc.lease import CallerGone, Lease
 from tms_rc.motion import BaseController, BaseLimits, MotionError, Pose2D, Supervision, Twist2D
 from tms_rc.robots import (
+    CMD_MOVE_ABS,
+    CMD_MOVE_REL,
     KATANA_ARM,
     KATANA_GRIPPER,
     SMARTPAL_UNITS,
+    UNIT_ALL,
     UNIT_GRIPPER_L,
     UNIT_GRIPPER_R,
     UNIT_NAMES,
+    UNIT_VEHICLE,
     Kxp,
     PmoveBase,
     SmartPal5,
@@ -57,6 +68,48 @@ SET_JOINT_TARGETS = "/tms_sim/set_joint_targets"
 
 class ConfigError(ValueError):
     """A parameter with a value the node cannot use."""
+
+
+_serving = threading.local()  # the connection of the request this thread is handling
+
+
+class LeasedService(rospy.Service):
+    """A rospy.Service whose handler can see the connection of the request it serves (rospy
+    handles each connection in a thread of its own), for :func:`caller_lease`."""
+
+    def _handle_request(self, transport, request):  # rospy's hook, one call per request
+        _serving.transport = transport
+        try:
+            super()._handle_request(transport, request)
+        finally:
+            _serving.transport = None
+
+
+def caller_lease(robot: str, what: str, stop: Callable[[str], object]):
+    """A :class:`~tms_rc.lease.Lease` on the connection of the request being served (a no-op
+    context outside a LeasedService handler); CallerGone on entering if the caller left."""
+    transport = getattr(_serving, "transport", None)
+    sock = getattr(transport, "socket", None)
+    if sock is None:
+        return contextlib.nullcontext()
+    caller = str(getattr(transport, "endpoint_id", "") or "the caller")
+
+    def lost(reason: str) -> None:
+        rospy.logwarn("%s: %s", robot, reason)
+
+    return Lease(sock, stop, f"{robot} {what}", caller, on_lost=lost)
+
+
+def leased(robot: str, what: str, stop: Callable[[str], object], run: Callable[[], tuple],
+           failed: Callable[[str], tuple]) -> tuple:
+    """``run()`` under a lease on its caller's connection; ``failed(message)`` if the caller hung
+    up before it started (the command is not executed)."""
+    try:
+        with caller_lease(robot, what, stop):
+            return run()
+    except CallerGone as exc:
+        rospy.logwarn("%s", exc)
+        return failed(str(exc))
 
 
 def _num(name: str, default: float, positive: bool = True) -> float:
@@ -236,8 +289,15 @@ def run_smartpal5() -> None:
         if req.cmd not in (7, 8):  # queries are frequent; commands are worth a line
             rospy.loginfo("%s rc_robot_control unit %d cmd %d %s", robot, req.unit, req.cmd,
                           [round(a, 4) for a in req.arg])
+        unit, cmd, arg = int(req.unit), int(req.cmd), list(req.arg)
         try:
-            result, val, message = robot_ctl.handle(int(req.unit), int(req.cmd), list(req.arg))
+            if cmd in (CMD_MOVE_ABS, CMD_MOVE_REL) and unit in UNIT_NAMES and unit != UNIT_ALL:
+                stop = base.stop if unit == UNIT_VEHICLE else groups[unit].stop
+                result, val, message = leased(
+                    robot, f"{UNIT_NAMES[unit]} move", stop,
+                    lambda: robot_ctl.handle(unit, cmd, arg), lambda m: (0, [], m))
+            else:
+                result, val, message = robot_ctl.handle(unit, cmd, arg)
         except Exception as exc:  # never a traceback to the caller
             result, val, message = 0, [], f"internal error: {type(exc).__name__}: {exc}"
         if not result:
@@ -245,7 +305,7 @@ def run_smartpal5() -> None:
                           list(req.arg), message)
         return rc_robot_controlResponse(result=result, val=val, message=message)
 
-    rospy.Service(f"/{robot}/rc_robot_control", rc_robot_control, handle)
+    LeasedService(f"/{robot}/rc_robot_control", rc_robot_control, handle)
     rospy.on_shutdown(lambda: _on_shutdown(base, link.groups))
     rospy.loginfo("smartpal5_controller: serving /%s/rc_robot_control", robot)
     rospy.spin()
@@ -279,10 +339,16 @@ def run_kxp() -> None:
         if req.command != 6:
             rospy.loginfo("%s tms_rc_pmove %d pdist %.4f pangle %.4f", robot, req.command,
                           req.pdist, req.pangle)
+        def run():
+            return robot_ctl.pmove(int(req.command), float(req.pdist), float(req.pangle),
+                                   float(req.w_x), float(req.w_y), float(req.w_th))
+
         try:
-            success, message = robot_ctl.pmove(int(req.command), float(req.pdist),
-                                               float(req.pangle), float(req.w_x),
-                                               float(req.w_y), float(req.w_th))
+            if req.command in (1, 2):
+                success, message = leased(robot, "drive" if req.command == 1 else "turn",
+                                          base.stop, run, lambda m: (0, m))
+            else:
+                success, message = run()
         except Exception as exc:
             success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
         if not success:
@@ -293,17 +359,25 @@ def run_kxp() -> None:
         if req.command != 4:
             rospy.loginfo("%s tms_rc_katana %d %s", robot, req.command,
                           [round(j, 4) for j in req.joints])
+        def run():
+            return robot_ctl.katana(int(req.command), list(req.joints), float(req.speed))
+
         try:
-            result, val, message = robot_ctl.katana(int(req.command), list(req.joints),
-                                                    float(req.speed))
+            if req.command in (1, 2, 3):
+                group = arm if req.command == 1 else gripper
+                result, val, message = leased(
+                    robot, "katana move" if req.command == 1 else "gripper move", group.stop,
+                    run, lambda m: (0, [], m))
+            else:
+                result, val, message = run()
         except Exception as exc:
             result, val, message = 0, [], f"internal error: {type(exc).__name__}: {exc}"
         if not result:
             rospy.logwarn("%s tms_rc_katana %d: %s", robot, req.command, message)
         return tms_rc_katanaResponse(result=result, val=val, message=message)
 
-    rospy.Service(f"/{robot}/tms_rc_pmove", tms_rc_pmove, handle_pmove)
-    rospy.Service(f"/{robot}/tms_rc_katana", tms_rc_katana, handle_katana)
+    LeasedService(f"/{robot}/tms_rc_pmove", tms_rc_pmove, handle_pmove)
+    LeasedService(f"/{robot}/tms_rc_katana", tms_rc_katana, handle_katana)
     rospy.on_shutdown(lambda: _on_shutdown(base, link.groups))
     rospy.loginfo("kxp_controller: serving /%s/tms_rc_pmove and /%s/tms_rc_katana", robot, robot)
     rospy.spin()
@@ -371,10 +445,16 @@ def run_bases() -> None:
             if req.command != 6:
                 rospy.logdebug("%s tms_rc_pmove %d pdist %.4f pangle %.4f", name, req.command,
                                req.pdist, req.pangle)
+            def run():
+                return ctl.pmove(int(req.command), float(req.pdist), float(req.pangle),
+                                 float(req.w_x), float(req.w_y), float(req.w_th))
+
             try:
-                success, message = ctl.pmove(int(req.command), float(req.pdist),
-                                             float(req.pangle), float(req.w_x), float(req.w_y),
-                                             float(req.w_th))
+                if req.command in (1, 2):
+                    success, message = leased(name, "drive" if req.command == 1 else "turn",
+                                              ctl.base.stop, run, lambda m: (0, m))
+                else:
+                    success, message = run()
             except Exception as exc:  # never a traceback to the caller
                 success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
             if not success:
@@ -384,7 +464,7 @@ def run_bases() -> None:
         return handle
 
     for name in controllers:
-        rospy.Service(f"/{name}/tms_rc_pmove", tms_rc_pmove, serve(name))
+        LeasedService(f"/{name}/tms_rc_pmove", tms_rc_pmove, serve(name))
 
     def shutdown() -> None:
         for base in bases:

@@ -14,7 +14,8 @@ Parameters: ~scenario (a scenario name or path: plan for exactly its robots, on 
 empty: SmartPal V and KXP), ~world (world file, default the scenario's, else
 sim_worlds/worlds/tms_room.yaml), ~grid_resolution (m per map cell, 0.02; a big hall plans
 faster on a coarser grid), ~seed (0),
-~rc_timeout (wall s per RC call, 300), ~db_timeout (s, 2), ~pos_tol (m, 0.02), ~yaw_tol
+~rc_timeout (wall s per RC call, 300), ~rc_alive_timeout (wall s: an RC that does not answer
+a probe this long during a call is hung, 3), ~db_timeout (s, 2), ~pos_tol (m, 0.02), ~yaw_tol
 (rad, 3 degrees), ~max_corrections (6); the traffic watch (sim s / m, see RpConfig):
 ~watch (true), ~watch_period 0.05, ~lookahead 1.0, ~block_margin 0.05, ~robot_gap 0.10,
 ~yield_wait 2.0, ~replan_every 0.5, ~block_timeout 30.
@@ -47,36 +48,25 @@ from tms_msg_rp.srv import (
     rp_stopResponse,
 )
 from tms_msg_sim.srv import Attach, Detach
-from tms_rp.commands import RobotPlanning, RpConfig
+from tms_rp import rc_call
+from tms_rp.commands import Outcome, RobotPlanning, RpConfig
 from tms_rp.grid_map import RESOLUTION, GridMap, Room, load_room
 from tms_rp.ik import ArmIk
 from tms_rp.interfaces import VICON, DbUnavailableError, RcError, Record, SimError
 from tms_rp.planner import Waypoint
+from tms_rp.restart import stop_at_start
 from tms_rp.robots import FLEET_IDS, PROFILES, RobotProfile, base_profile
 from tms_rp.trip import TripMeter
+from tms_rp.validate import COMMANDS, check_rp_cmd
 
 SMARTPAL_GRIPPER_OPEN = 0.8  # rad; the URDF allows 0 (closed) .. 1
 
 
 def call_bounded(service: str, srv_type: Any, request: Any, timeout: float) -> Any:
     """Call a service on a fresh connection (so a stop can run beside a motion), bounded in wall
-    time; RuntimeError naming the service on any failure."""
-    box: dict[str, Any] = {}
-
-    def run() -> None:
-        try:
-            box["response"] = rospy.ServiceProxy(service, srv_type)(request)
-        except Exception as exc:  # reported to the caller below
-            box["error"] = exc
-
-    worker = threading.Thread(target=run, name=f"call {service}", daemon=True)
-    worker.start()
-    worker.join(timeout)
-    if worker.is_alive():
-        raise RuntimeError(f"{service}: no answer within {timeout:g} s")
-    if "error" in box:
-        raise RuntimeError(f"{service}: {box['error']}")
-    return box["response"]
+    time and ended early when the server stops answering (:mod:`tms_rp.rc_call`); RuntimeError
+    naming the service on any failure."""
+    return rc_call.call_bounded(service, srv_type, request, timeout)
 
 
 class RosDb:
@@ -484,6 +474,7 @@ class RpNode:
                          seed=int(rospy.get_param("~seed", 0)))
 
         timeout = float(rospy.get_param("~rc_timeout", 300.0))
+        rc_call.configure(alive_timeout=rospy.get_param("~rc_alive_timeout", 3.0))
         controllers = {rid: controller_for(p, timeout) for rid, p in self.profiles.items()}
         cfg = RpConfig(pos_tol=float(rospy.get_param("~pos_tol", 0.02)),
                        yaw_tol=float(rospy.get_param("~yaw_tol", math.radians(3.0))),
@@ -519,6 +510,8 @@ class RpNode:
                              callback_args=p, queue_size=10)
             for p in self.profiles.values()]
         self.event_pub = rospy.Publisher("tms_rp/cmd_event", RpCmdEvent, queue_size=100)
+        # before serving: no robot goes on with a command of a planner that died
+        stop_at_start(controllers, log=lambda m: rospy.loginfo("tms_rp: %s", m))
         self.service = rospy.Service("rp_cmd", rp_cmd, self.handle)
         self.estimate_service = rospy.Service("tms_rp/estimate", rp_estimate,
                                               self.handle_estimate)
@@ -567,7 +560,11 @@ class RpNode:
         prof = self.profiles.get(int(req.robot_id))
         trip0 = self.trips.reading(prof.name) if prof else 0.0
         start, wall0 = rospy.Time.now(), time.monotonic()
-        out = self.core.execute(int(req.command), int(req.robot_id), list(req.arg))
+        # a malformed request ends here: nothing looked up, the robot not touched
+        problem = check_rp_cmd(int(req.command), int(req.robot_id), list(req.arg),
+                               {rid: p.name for rid, p in self.profiles.items()}, COMMANDS)
+        out = Outcome(0, [], problem) if problem is not None else \
+            self.core.execute(int(req.command), int(req.robot_id), list(req.arg))
         if not out.result:
             rospy.logwarn("tms_rp: %d for %d failed: %s", req.command, req.robot_id, out.message)
         resp = rp_cmdResponse(result=out.result, val=list(out.val), message=out.message)
