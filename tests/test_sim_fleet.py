@@ -1,9 +1,9 @@
 """The fleet: 20 generic mobile bases in the fleet hall (scenario fleet_20, tms_fleet.launch).
 
 ROS-free checks of the generated world, scenarios, seeds and profiles first; then the scale test:
-the whole system in fast mode, a request every 0.5 s (wall) for 15 s (30 s under make faults) -- moves to free goals
-and to the stations, random moves, a mix of robot_id 0 (the system chooses) and named robots,
-some with priorities -- and then:
+the whole system in fast mode, a request every 0.5 s (wall) for 15 s (30 s under make faults) --
+moves to free goals and to the stations, random moves, a mix of robot_id 0 (the system chooses)
+and named robots, some with priorities -- and then:
 
 * every accepted run reaches a final state (none lost), failures carry a message;
 * every robot ran at least one run (the queues keep moving);
