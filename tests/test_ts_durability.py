@@ -12,7 +12,9 @@ import json
 import os
 import signal
 import subprocess
+import time
 
+import figures
 import pytest
 from doubles.rp_double import RpCmdDouble, RpEstimateDouble, RpStopDouble
 from rosutil import rosrun, stop_process, wait_for
@@ -187,12 +189,14 @@ def test_a_killed_scheduler_restarts_with_its_queue_and_ends_running_runs(
         rp.wait_calls(1)
         wait_for(lambda: len(history("--state", "unfinished").stdout.splitlines()) == 4, 20,
                  interval=0.2, what="three unfinished runs journalled")
+        t_kill = time.monotonic()
         ts.kill()
         rp.release()
         n_stops = len(stop.stops)
         ts.start(rospy_node)
         # the running one ends aborted with the reason, its robot stopped
-        assert stop.wait_stops(n_stops + 1, timeout=20)[n_stops][0] == A
+        stopped = stop.wait_stops(n_stops + 1, timeout=20)[n_stops]
+        assert stopped[0] == A
         ended = wait_for(lambda: (r := journal_run(running)) and r["state"] != "running" and r,
                          20, interval=0.2, what=f"run {running} ended in the journal")
         assert (ended["state"], ended["message"]) == ("aborted", "scheduler restarted")
@@ -201,6 +205,12 @@ def test_a_killed_scheduler_restarts_with_its_queue_and_ends_running_runs(
                          30, interval=0.2, what=f"run {i} succeeded after the restart")
                 for i in (low, high)]
         assert rows[1]["started_stamp"] <= rows[0]["started_stamp"]
+        # the restarted scheduler journals the run aborted, stops its robot, then publishes
+        # the status: the stop's arrival is when the run got its outcome (restart included)
+        engine = "postgresql" if "postgresql" in db.name else "sqlite"
+        figures.record("fault", f"task scheduler killed, runs queued and running ({engine})",
+                       detection_s=stopped[2] - t_kill, outcome=ended["state"],
+                       reason=ended["message"], next=rows[0]["state"], journal="intact")
         # new runs get new ids
         assert request(rospy_node, 8001, A, CHIPSTAR, USER).run_id > high
         assert history("--state", "unfinished").stdout.strip() in (

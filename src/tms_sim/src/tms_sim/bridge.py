@@ -10,6 +10,10 @@ In real-time mode the loop sleeps until each event's wall time (anchored once, s
 drift), which keeps VICON frames evenly spaced even when the VICON rate does not divide the
 physics rate; a VICON frame carries the state of the last step and the frame's own stamp. In fast
 mode the same events run back to back.
+
+Restarts: the published time is ``time_offset`` + the world's own time. A respawned bridge starts
+at the clock lease the one before it left on the master (see :mod:`tms_sim.restart`), so sim time
+continues instead of jumping back to 0; with a ``lease`` the bridge renews that bound as it goes.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ import warnings
 from dataclasses import dataclass
 
 from tms_sim.imaging import encode_png
+from tms_sim.restart import ClockLease
 from tms_sim.world import SimError, SimWorld, yaw_quat
 
 JOB_TIMEOUT = 10.0  # wall s a service waits for the simulation thread
@@ -88,7 +93,10 @@ class SimBridge:
     """Publishes a SimWorld on ROS topics and serves its services (see the module docstring)."""
 
     def __init__(self, rospy, world: SimWorld, cfg: BridgeConfig,
-                 drive_rostime: bool = False) -> None:
+                 drive_rostime: bool = False, time_offset: float = 0.0,
+                 lease: ClockLease | None = None) -> None:
+        """``time_offset``: sim time of the world's time 0 (a respawned bridge continues the
+        clock); ``lease``: the clock's bound on the master, renewed while running."""
         from geometry_msgs.msg import TransformStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
@@ -100,6 +108,8 @@ class SimBridge:
 
         cfg.check()
         self.rospy, self.world, self.cfg = rospy, world, cfg
+        self.time_offset = float(time_offset)
+        self.lease = lease
         self._jobs: collections.deque[_Job] = collections.deque()
         self._TS, self._TF, self._ObjectState = TransformStamped, TFMessage, ObjectState
         # rospy's queued publishers hand every message to a thread per subscriber and yield
@@ -195,6 +205,8 @@ class SimBridge:
         rot.x, rot.y, rot.z, rot.w = q[0], q[1], q[2], q[3]
 
     def _stamp(self, t: float):
+        """ROS time of the world's time ``t`` (the offset of a respawned bridge added)."""
+        t += self.time_offset
         secs = int(t)
         nsecs = int(round((t - secs) * 1e9))
         if nsecs >= 1_000_000_000:
@@ -358,7 +370,7 @@ class SimBridge:
     def _publish_status(self, sim_dt: float, wall_dt: float, wall: float) -> None:
         w, m = self.world, self._status
         m.header.stamp = self._stamp(w.time)
-        m.sim_time, m.wall_time = w.time, wall
+        m.sim_time, m.wall_time = w.time + self.time_offset, wall
         m.real_time_factor = sim_dt / wall_dt if wall_dt > 0 else 0.0
         m.steps = w.steps
         m.contacts = [f"{a}|{b}" for a, b in sorted(w.contacts)]
@@ -381,6 +393,7 @@ class SimBridge:
         if w.time <= 0.0:
             w.step()  # nothing moves in one step; it makes the clock valid
             self.steps_run += 1
+        self._keep_lease(w.time)
         self._clock.clock = self._stamp(w.time)
         deadline = time.monotonic() + timeout
         next_clock = 0.0
@@ -402,6 +415,20 @@ class SimBridge:
             time.sleep(0.01)
         return True
 
+    def _keep_lease(self, t: float) -> float:
+        """Renew the clock lease (if any) to cover the world's time ``t``; the world time at
+        which to call again (infinite without a lease)."""
+        lease = self.lease
+        if lease is None:
+            return math.inf
+        err = lease.keep(t + self.time_offset)
+        if err is not None:
+            self.rospy.logwarn_throttle(
+                10.0, f"tms_sim: cannot store the clock lease on the master ({err}); a "
+                      "respawned bridge may start its clock earlier than this one ended")
+            return t + 0.25 * lease.lease  # try again a little later
+        return lease.bound - 0.5 * lease.lease - self.time_offset
+
     def run(self, max_sim_time: float = math.inf) -> None:
         """Step and publish until rospy shuts down (or sim time reaches max_sim_time)."""
         rospy, w, cfg = self.rospy, self.world, self.cfg
@@ -421,6 +448,7 @@ class SimBridge:
         last_clock_wall = 0.0
         steps_since_clock = 0
         sleep, now = time.sleep, time.monotonic
+        renew_at = self._keep_lease(w.time + dt)
         self._clock.clock = self._stamp(w.time)
         self.pub_clock.publish(self._clock)
         while not rospy.is_shutdown() and w.time < max_sim_time - 1e-12:
@@ -446,6 +474,8 @@ class SimBridge:
             w.step()
             self.steps_run += 1
             t = w.time
+            if t >= renew_at:  # before anything stamped t (or the next VICON frame) goes out
+                renew_at = self._keep_lease(t + dt)
             o_due, j_due = odom.due(t), js.due(t)
             other = o_due or j_due
             if o_due or j_due:
@@ -500,3 +530,38 @@ def _twist_class():
     from geometry_msgs.msg import Twist
 
     return Twist
+
+
+def stop_robots(rospy, service: str, robots: list[tuple[int, str]], reason: str,
+                timeout: float = 2.0) -> list[str]:
+    """Ask robot planning (``service``, tms_msg_rp/rp_stop) to stop each (id, name) robot with
+    ``reason``, each call bounded by ``timeout`` wall s; one line per robot saying what happened.
+    A respawned bridge does this before its first step: the world the running commands were
+    planned in has started over, so they must end (with the reason) rather than continue."""
+    from tms_msg_rp.srv import rp_stop
+
+    try:
+        rospy.wait_for_service(service, timeout=timeout)
+    except rospy.ROSInterruptException:  # (a ROSException too: first)
+        return ["shutting down"]
+    except rospy.ROSException:
+        return [f"{service} is not served: no robot planning to tell"]
+    proxy = rospy.ServiceProxy(service, rp_stop)
+    lines = []
+    for rid, name in robots:
+        box: dict[str, object] = {}
+
+        def call(rid: int = rid, box: dict = box) -> None:
+            try:
+                box["resp"] = proxy(robot_id=rid, reason=reason)
+            except Exception as exc:  # the planner died meanwhile: say so, carry on
+                box["error"] = f"{type(exc).__name__}: {exc}"
+
+        worker = threading.Thread(target=call, daemon=True, name=f"stop {name}")
+        worker.start()
+        worker.join(timeout)
+        if "resp" in box:
+            lines.append(f"{name} ({rid}): {box['resp'].message}")
+        else:
+            lines.append(f"{name} ({rid}): {box.get('error', f'no answer within {timeout:g} s')}")
+    return lines
