@@ -66,13 +66,14 @@ def kill_strays(master_uri: str) -> list[int]:
     roslaunch starts each node in a session of its own, so a bringup killed before it finished
     shutting down leaves orphans; they must not outlive the test session that started them.
     """
-    needle = f"ROS_MASTER_URI={master_uri}".encode()
+    # roslaunch hands its nodes the URI with a trailing slash
+    needles = {f"ROS_MASTER_URI={master_uri.rstrip('/')}{tail}".encode() for tail in ("", "/")}
     killed = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit() or int(entry.name) == os.getpid():
             continue
         try:
-            if needle in (entry / "environ").read_bytes().split(b"\0"):
+            if needles & set((entry / "environ").read_bytes().split(b"\0")):
                 os.kill(int(entry.name), signal.SIGKILL)
                 killed.append(int(entry.name))
         except (OSError, ProcessLookupError):

@@ -80,13 +80,13 @@ def _listening() -> dict[int, str]:
 
 def _processes_of(master_uri: str) -> dict[int, str]:
     """pid -> program name of every process started against ``master_uri``."""
-    needle = f"ROS_MASTER_URI={master_uri}".encode()
+    needles = {f"ROS_MASTER_URI={master_uri}{tail}".encode() for tail in ("", "/")}
     found = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit() or int(entry.name) == os.getpid():
             continue
         try:
-            if needle in (entry / "environ").read_bytes().split(b"\0"):
+            if needles & set((entry / "environ").read_bytes().split(b"\0")):
                 argv = [a.decode(errors="replace")
                         for a in (entry / "cmdline").read_bytes().split(b"\0") if a]
                 name = next((a.split(":=", 1)[1] for a in argv if a.startswith("__name:=")), "")
