@@ -27,13 +27,14 @@ import os
 import signal
 import sqlite3
 import time
-import xmlrpc.client
 
 import figures
 import pytest
 from rosutil import wait_for
 from simwatch import start_system, stop_system
 from tms_system import StatusLog, request, write_task
+
+from tms_bringup.graph import bounded_proxy
 
 pytestmark = pytest.mark.faults
 
@@ -57,24 +58,13 @@ STILL_POS, STILL_YAW = 0.002, 0.005  # m, rad over 0.5 s of sim time
 COAST_BOUND = 0.3  # m a robot may travel after its planner died (0.3 m/s, braking, fast sim)
 
 
-class _Timeout(xmlrpc.client.Transport):
-    def __init__(self, timeout: float) -> None:
-        super().__init__()
-        self._timeout = timeout
-
-    def make_connection(self, host):
-        conn = super().make_connection(host)
-        conn.timeout = self._timeout
-        return conn
-
-
 def node_pid(name: str) -> int | None:
     """The pid of the running node ``name`` (master lookupNode + the node's getPid), or None."""
     import rosgraph
 
     try:
         api = rosgraph.Master("/tms_faults").lookupNode(name)
-        code, _, pid = xmlrpc.client.ServerProxy(api, transport=_Timeout(2.0)).getPid(
+        code, _, pid = bounded_proxy(api, 2.0).getPid(
             "/tms_faults")
     except Exception:  # noqa: BLE001 - not registered, dead, or not answering
         return None

@@ -36,6 +36,8 @@ import roslaunch
 import roslaunch.parent
 import roslaunch.rlutil
 
+from tms_bringup.graph import bounded_proxy, forget_stale_nodes
+
 READY_SERVICES = {
     "tms_ts.launch": ("/tms_db_reader", "/tms_ts_master"),
     "tms_sim.launch": ("/tms_db_reader", "/tms_ts_master", "/rp_cmd", "/tms_sim/render",
@@ -139,19 +141,6 @@ MASTER_POLL = 0.5  # wall s between looks at the master
 MASTER_CALL_TIMEOUT = 2.0  # wall s one look may take (a busy master is not a dead one)
 
 
-class _BoundedTransport(xmlrpc.client.Transport):
-    """XML-RPC over HTTP with a bound on connect and read (a hung master must not hang us)."""
-
-    def __init__(self, timeout: float) -> None:
-        super().__init__()
-        self._timeout = timeout
-
-    def make_connection(self, host):
-        conn = super().make_connection(host)
-        conn.timeout = self._timeout
-        return conn
-
-
 class MasterWatch:
     """Who the master at ``uri`` is: its pid and ``/run_id``, so that a restart shows."""
 
@@ -160,7 +149,7 @@ class MasterWatch:
 
     def identity(self) -> tuple[int, str] | None:
         """(pid, /run_id or '') of the master, or None if it does not answer within the bound."""
-        proxy = xmlrpc.client.ServerProxy(self.uri, transport=_BoundedTransport(self.timeout))
+        proxy = bounded_proxy(self.uri, self.timeout)
         try:
             code, _, pid = proxy.getPid("/tms_bringup")
             if code != 1:
@@ -238,8 +227,6 @@ class System:
                                    f"{', '.join(missing)}")
             if self.sim:
                 master.setParam(HOLD_PARAM, True)
-        from tms_bringup.graph import forget_stale_nodes
-
         stale = forget_stale_nodes(master)  # else a new node of that name can shut another down
         if stale:
             print(f"bringup: dropped the registrations of dead nodes: {', '.join(stale)}",

@@ -13,13 +13,13 @@ from concurrent.futures import ThreadPoolExecutor
 import rosgraph
 import rosnode
 
-__all__ = ["forget_stale_nodes", "stale_nodes"]
+__all__ = ["BoundedTransport", "bounded_proxy", "forget_stale_nodes", "stale_nodes"]
 
 _CALLER = "/tms_bringup_graph"
 
 
-class _Transport(xmlrpc.client.Transport):
-    """XML-RPC with a bound on connect and read: a hung node must not hang the check."""
+class BoundedTransport(xmlrpc.client.Transport):
+    """XML-RPC over HTTP with a bound on connect and read: a hung peer must not hang us."""
 
     def __init__(self, timeout: float) -> None:
         super().__init__()
@@ -31,10 +31,14 @@ class _Transport(xmlrpc.client.Transport):
         return conn
 
 
+def bounded_proxy(uri: str, timeout: float) -> xmlrpc.client.ServerProxy:
+    """An XML-RPC proxy to ``uri`` whose every call gives up after ``timeout`` wall seconds."""
+    return xmlrpc.client.ServerProxy(uri, transport=BoundedTransport(timeout))
+
+
 def _answers_as(name: str, api: str, timeout: float) -> bool:
     try:
-        code, _, answered = xmlrpc.client.ServerProxy(
-            api, transport=_Transport(timeout)).getName(_CALLER)
+        code, _, answered = bounded_proxy(api, timeout).getName(_CALLER)
     except (OSError, xmlrpc.client.Error):
         return False
     return code == 1 and answered == name

@@ -53,6 +53,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from tms_bringup.graph import bounded_proxy
+
 DEFAULT_CHUNKSIZE_KB = 128
 DEFAULT_NODE_NAME = "tms_recorder"
 
@@ -120,19 +122,8 @@ def bag_name(start: float, label: str) -> str:
 # ---------------------------------------------------------------- XML-RPC with a bound
 
 
-class _TimedTransport(xmlrpc.client.Transport):
-    def __init__(self, timeout: float) -> None:
-        super().__init__()
-        self._timeout = timeout
-
-    def make_connection(self, host):
-        conn = super().make_connection(host)
-        conn.timeout = self._timeout
-        return conn
-
-
 def _proxy(uri: str) -> xmlrpc.client.ServerProxy:
-    return xmlrpc.client.ServerProxy(uri, transport=_TimedTransport(_XMLRPC_TIMEOUT))
+    return bounded_proxy(uri, _XMLRPC_TIMEOUT)
 
 
 def _bus_info(uri: str) -> list | None:
