@@ -1,4 +1,5 @@
-"""tms_bringup.graph: a killed node's registrations are found and dropped; live nodes are kept."""
+"""tms_bringup.graph: a killed node's registrations are found and dropped; live nodes (rospy and
+roscpp) are kept."""
 from __future__ import annotations
 
 import os
@@ -28,6 +29,8 @@ def test_a_killed_node_is_stale_and_dropped_a_live_one_is_kept(rospy_node, tmp_p
         for name in ("/graph_live", "/graph_dead"):
             wait_for(lambda n=name: _registered(master, n), 20, what=f"{name} registered")
         assert stale_nodes(master, names=["/graph_live", "/graph_dead"]) == []
+        # rosout is roscpp, which has no getName: alive all the same
+        assert _registered(master, "/rosout") and "/rosout" not in stale_nodes(master)
         os.killpg(dead.pid, signal.SIGKILL)
         dead.wait(5)
         assert _registered(master, "/graph_dead")  # a killed node does not unregister

@@ -204,6 +204,10 @@ class System:
 
         args, timeout = self.args, self.args.timeout
         master = rosgraph.Master("/tms_bringup")
+        stale = forget_stale_nodes(master)  # else a new node of that name can shut another down
+        if stale:
+            print(f"bringup: dropped the registrations of dead nodes: {', '.join(stale)}",
+                  flush=True)
         if self.sim:
             from tms_sim.restart import CLOCK_PARAM
 
@@ -227,10 +231,6 @@ class System:
                                    f"{', '.join(missing)}")
             if self.sim:
                 master.setParam(HOLD_PARAM, True)
-        stale = forget_stale_nodes(master)  # else a new node of that name can shut another down
-        if stale:
-            print(f"bringup: dropped the registrations of dead nodes: {', '.join(stale)}",
-                  flush=True)
         self.parent = roslaunch.parent.ROSLaunchParent(
             uuid, [(self.launch_file, self.launch_args)])
         self.parent.start()

@@ -7,6 +7,7 @@ another node, that other node exits. Dropping the dead node's registrations firs
 """
 from __future__ import annotations
 
+import http.client
 import xmlrpc.client
 from concurrent.futures import ThreadPoolExecutor
 
@@ -37,11 +38,24 @@ def bounded_proxy(uri: str, timeout: float) -> xmlrpc.client.ServerProxy:
 
 
 def _answers_as(name: str, api: str, timeout: float) -> bool:
+    """True if the node at ``api`` is alive and, as far as it can tell us, is ``name``.
+
+    rospy nodes answer ``getName``; roscpp nodes (rosout, rosbag) do not have it (an XML-RPC
+    fault), so for them a ``getPid`` answer is all we can check.
+    """
+    proxy = bounded_proxy(api, timeout)
     try:
-        code, _, answered = bounded_proxy(api, timeout).getName(_CALLER)
-    except (OSError, xmlrpc.client.Error):
+        code, _, answered = proxy.getName(_CALLER)
+        return code == 1 and answered == name
+    except xmlrpc.client.Fault:
+        pass  # no getName: a roscpp node
+    except (OSError, xmlrpc.client.Error, http.client.HTTPException):
         return False
-    return code == 1 and answered == name
+    try:
+        code, _, _ = proxy.getPid(_CALLER)
+    except (OSError, xmlrpc.client.Error, http.client.HTTPException):
+        return False
+    return code == 1
 
 
 def stale_nodes(master: rosgraph.Master | None = None, timeout: float = 1.0,
