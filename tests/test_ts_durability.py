@@ -177,6 +177,7 @@ def journal_run(run_id: int) -> dict | None:
     return json.loads(out.stdout.splitlines()[0])
 
 
+@pytest.mark.faults
 def test_a_killed_scheduler_restarts_with_its_queue_and_ends_running_runs(
         rospy_node, db, robots, ts):
     rp, stop, _ = robots
