@@ -311,6 +311,34 @@ def run_smartpal5() -> None:
     rospy.spin()
 
 
+def _pmove_handler(name: str, pmove, stop, log):
+    """The tms_rc_pmove handler of one base: drive and turn leased to the caller (``stop`` when
+    it hangs up), every other command run as it is; never a traceback to the caller."""
+
+    def handle(req):
+        if req.command != 6:
+            log("%s tms_rc_pmove %d pdist %.4f pangle %.4f", name, req.command, req.pdist,
+                req.pangle)
+
+        def run():
+            return pmove(int(req.command), float(req.pdist), float(req.pangle),
+                         float(req.w_x), float(req.w_y), float(req.w_th))
+
+        try:
+            if req.command in (1, 2):
+                success, message = leased(name, "drive" if req.command == 1 else "turn", stop,
+                                          run, lambda m: (0, m))
+            else:
+                success, message = run()
+        except Exception as exc:  # never a traceback to the caller
+            success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
+        if not success:
+            rospy.logwarn("%s tms_rc_pmove %d: %s", name, req.command, message)
+        return tms_rc_pmoveResponse(success=success, message=message)
+
+    return handle
+
+
 def run_kxp() -> None:
     """Node kxp_controller: services /<robot>/tms_rc_pmove and /<robot>/tms_rc_katana."""
     rospy.init_node("kxp_controller")
@@ -335,25 +363,7 @@ def run_kxp() -> None:
     robot_ctl = Kxp(base, arm, gripper, float(g_open), float(g_closed))
     link.listen()
 
-    def handle_pmove(req):
-        if req.command != 6:
-            rospy.loginfo("%s tms_rc_pmove %d pdist %.4f pangle %.4f", robot, req.command,
-                          req.pdist, req.pangle)
-        def run():
-            return robot_ctl.pmove(int(req.command), float(req.pdist), float(req.pangle),
-                                   float(req.w_x), float(req.w_y), float(req.w_th))
-
-        try:
-            if req.command in (1, 2):
-                success, message = leased(robot, "drive" if req.command == 1 else "turn",
-                                          base.stop, run, lambda m: (0, m))
-            else:
-                success, message = run()
-        except Exception as exc:
-            success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
-        if not success:
-            rospy.logwarn("%s tms_rc_pmove %d: %s", robot, req.command, message)
-        return tms_rc_pmoveResponse(success=success, message=message)
+    handle_pmove = _pmove_handler(robot, robot_ctl.pmove, base.stop, rospy.loginfo)
 
     def handle_katana(req):
         if req.command != 4:
@@ -438,33 +448,9 @@ def run_bases() -> None:
         controllers[name] = PmoveBase(base)
         bases.append(base)
 
-    def serve(name: str):
-        ctl = controllers[name]
-
-        def handle(req):
-            if req.command != 6:
-                rospy.logdebug("%s tms_rc_pmove %d pdist %.4f pangle %.4f", name, req.command,
-                               req.pdist, req.pangle)
-            def run():
-                return ctl.pmove(int(req.command), float(req.pdist), float(req.pangle),
-                                 float(req.w_x), float(req.w_y), float(req.w_th))
-
-            try:
-                if req.command in (1, 2):
-                    success, message = leased(name, "drive" if req.command == 1 else "turn",
-                                              ctl.base.stop, run, lambda m: (0, m))
-                else:
-                    success, message = run()
-            except Exception as exc:  # never a traceback to the caller
-                success, message = 0, f"internal error: {type(exc).__name__}: {exc}"
-            if not success:
-                rospy.logwarn("%s tms_rc_pmove %d: %s", name, req.command, message)
-            return tms_rc_pmoveResponse(success=success, message=message)
-
-        return handle
-
-    for name in controllers:
-        LeasedService(f"/{name}/tms_rc_pmove", tms_rc_pmove, serve(name))
+    for name, ctl in controllers.items():
+        LeasedService(f"/{name}/tms_rc_pmove", tms_rc_pmove,
+                      _pmove_handler(name, ctl.pmove, ctl.base.stop, rospy.logdebug))
 
     def shutdown() -> None:
         for base in bases:
