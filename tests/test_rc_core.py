@@ -401,6 +401,27 @@ def test_joint_stop_pause_resume(joint_rig):
     assert rig.model.commands[-1][1][0] < 1.5  # held where it was
 
 
+def test_joint_stop_holds_where_the_joints_are_not_where_the_feed_last_said(joint_rig):
+    # a controller SIGSTOPped and resumed stops its moves before its feed has caught up: the
+    # hold must not drive the joints back to the positions it last heard of
+    rig = joint_rig(ARM)
+    arm = rig.group("right arm", ARM, speed=0.3)
+    rig.start()
+    th, box = in_background(arm.run, [1.5] * 7)
+    wait_until(lambda: (arm.positions() or [0])[0] > 0.1)
+    rig.groups.remove(arm)  # the feed stops reaching the group
+    stale = arm.positions()[0]
+    wait_until(lambda: rig.model.q[ARM[0]] > stale + 0.2)
+    assert arm.stop() == ""
+    th.join(5.0)
+    assert not box["out"].ok and "stopped by a stop command" in box["out"].message
+    held = rig.model.commands[-1][1][0]
+    assert held > stale + 0.2
+    t = rig.stepper.t
+    wait_until(lambda: rig.stepper.t > t + 1.0)
+    assert rig.model.q[ARM[0]] == pytest.approx(held, abs=1e-6)
+
+
 def test_joint_command_refused_is_reported(joint_rig):
     rig = joint_rig(ARM, fail="bridge: unknown robot")
     arm = rig.group("right arm", ARM)

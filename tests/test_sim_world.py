@@ -301,6 +301,22 @@ def test_joint_targets_are_reached_within_limits_and_velocity_limits():
         w.close()
 
 
+def test_joint_targets_without_positions_hold_the_joints_where_they_are(world):
+    names = world.joint_names("kxp")
+    world.set_joint_targets("kxp", ["katana_j2"], [1.2], max_velocity=0.5)
+    for _ in range(int(0.6 * world.rate)):
+        world.step()
+    mid = dict(zip(names, world.joint_state("kxp")[1], strict=True))["katana_j2"]
+    assert 0.1 < mid < 1.0  # on its way
+    world.set_joint_targets("kxp", ["katana_j2"], [])
+    for _ in range(int(1.0 * world.rate)):
+        world.step()
+    held = dict(zip(names, world.joint_state("kxp")[1], strict=True))["katana_j2"]
+    assert held == pytest.approx(mid, abs=0.01)  # stopped there, not driven on or back
+    with pytest.raises(SimError, match="robot kxp has no joint 'r_arm_j1' \\(position 0"):
+        world.set_joint_targets("kxp", ["r_arm_j1"], [])
+
+
 def test_bad_joint_targets_name_the_problem(world):
     with pytest.raises(SimError, match="target 0.5000 of smartpal5_1 joint r_arm_j4 is outside"):
         world.set_joint_targets("smartpal5_1", ["r_arm_j4"], [0.5])

@@ -58,8 +58,11 @@ class Joints:
         self.lock = threading.Lock()
 
     def set_targets(self, names: list[str], positions: list[float], max_velocity: float) -> str:
-        """'' if accepted, else why not (unknown joint, non-finite)."""
+        """'' if accepted, else why not (unknown joint, non-finite). No positions: hold the
+        joints where they are (recorded in ``commands`` as those positions)."""
         with self.lock:
+            if not positions and all(n in self.q for n in names):
+                positions = [self.q[n] for n in names]
             if len(names) != len(positions):
                 return f"{len(names)} names but {len(positions)} positions"
             for n, p in zip(names, positions, strict=True):

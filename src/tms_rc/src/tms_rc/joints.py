@@ -60,9 +60,10 @@ class _Interrupted(Exception):
 class JointGroup:
     """One commanded group of joints; thread-safe.
 
-    ``send(names, positions, max_velocity)`` delivers targets and raises JointCommandError when
-    it cannot. :meth:`feed` is called with each joint-state message as a name -> position mapping
-    (joints of other groups are ignored) and its (sim) time stamp.
+    ``send(names, positions, max_velocity)`` delivers targets (no positions: hold the joints
+    where they are) and raises JointCommandError when it cannot. :meth:`feed` is called with
+    each joint-state message as a name -> position mapping (joints of other groups are ignored)
+    and its (sim) time stamp.
     """
 
     STALL_EPS = 0.002  # rad: less improvement than this over stall_time is no progress
@@ -160,13 +161,18 @@ class JointGroup:
 
     # -- commands from any thread -----------------------------------------------------------
     def _hold(self) -> str:
-        """Command the current positions (caller holds _send_lock); error text or ''."""
+        """Have the joints held where they are (caller holds _send_lock); error text or ''.
+
+        Sent as no positions, which the receiver reads as "where they are now": the last fed
+        positions may be old (after the process was stopped and resumed, or under a lagging
+        feed), and commanding those would drive the joints back to them.
+        """
         with self._cond:
-            q, running = self._q, self._running
-        if q is None or running is None:
+            running = self._running
+        if running is None:
             return ""
         try:
-            self._send(self.joints, q, running[1])
+            self._send(self.joints, [], running[1])
         except JointCommandError as exc:
             return f"{self.name}: could not hold position: {exc}"
         return ""

@@ -247,7 +247,8 @@ class SimBridge:
         _, err = self._call(lambda w: w.set_joint_targets(req.robot, names, positions,
                                                           req.max_velocity))
         resp = self._srv_types[0]._response_class()
-        resp.ok, resp.message = err is None, err or f"moving {len(names)} joint(s) of {req.robot}"
+        done = "moving" if positions else "holding"
+        resp.ok, resp.message = err is None, err or f"{done} {len(names)} joint(s) of {req.robot}"
         return resp
 
     def _srv_attach(self, req):

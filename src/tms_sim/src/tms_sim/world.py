@@ -716,31 +716,37 @@ class SimWorld:
     def set_joint_targets(self, robot: str, names: list[str], positions: list[float],
                           max_velocity: float = 0.0) -> None:
         """Drive joints to positions, each at most at min(max_velocity, URDF limit) (0 = the
-        URDF limit). Targets beyond a joint's limits by more than 1 mrad are refused."""
+        URDF limit). Targets beyond a joint's limits by more than 1 mrad are refused. No
+        positions: hold the named joints where they are now (a stop)."""
         r = self._robot(robot)
         names, positions = list(names), list(positions)
         if not names:
             raise SimError(f"set_joint_targets for {robot}: no joint names given")
-        if len(names) != len(positions):
+        if positions and len(names) != len(positions):
             raise SimError(f"set_joint_targets for {robot}: {len(names)} names but "
                            f"{len(positions)} positions")
         _finite(f"max_velocity for {robot}", max_velocity)
         if max_velocity < 0:
             raise SimError(f"max_velocity {max_velocity} for {robot} must be >= 0")
         ks = []
-        for i, (n, v) in enumerate(zip(names, positions, strict=True)):
+        for i, n in enumerate(names):
             if n not in r.joint_pos:
                 raise SimError(f"robot {robot} has no joint {n!r} (position {i}; joints: "
                                f"{', '.join(r.joint_names)})")
             if n in names[:i]:
                 raise SimError(f"joint {n!r} of {robot} given twice")
-            _finite(f"target of {robot} joint {n}", v)
-            k = r.joint_pos[n]
-            if not r.lower[k] - 1e-3 <= v <= r.upper[k] + 1e-3:
-                raise SimError(f"target {v:.4f} of {robot} joint {n} is outside its limits "
-                               f"[{r.lower[k]:.4f}, {r.upper[k]:.4f}]")
-            ks.append(k)
+            ks.append(r.joint_pos[n])
         states = self._c.getJointStates(r.body, [r.joint_idx[k] for k in ks])
+        if not positions:  # hold: target and ramp where each joint is
+            for k, st in zip(ks, states, strict=True):
+                r.target[k] = r.setpoint[k] = min(max(st[0], r.lower[k]), r.upper[k])
+            r.active = True
+            return
+        for i, (k, v) in enumerate(zip(ks, positions, strict=True)):
+            _finite(f"target of {robot} joint {names[i]}", v)
+            if not r.lower[k] - 1e-3 <= v <= r.upper[k] + 1e-3:
+                raise SimError(f"target {v:.4f} of {robot} joint {names[i]} is outside its "
+                               f"limits [{r.lower[k]:.4f}, {r.upper[k]:.4f}]")
         for k, v, st in zip(ks, positions, states, strict=True):
             r.target[k] = min(max(v, r.lower[k]), r.upper[k])
             r.setpoint[k] = st[0]  # ramp from where the joint is (it may have been blocked)
