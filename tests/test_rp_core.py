@@ -832,6 +832,41 @@ def test_fetch_in_the_simulated_room(room, scenario, prof, person):
         sim.w.close()
 
 
+class SplitRc(SimRc):
+    """SmartPal's arm and waist as the real controller has them: two units, two commands, the
+    waist's arriving ``skew`` s of sim time after the arm's (two service calls under load)."""
+
+    def __init__(self, room: SimRoom, prof, skew: float) -> None:
+        super().__init__(room, prof)
+        self.skew = skew
+
+    def arm(self, joints):
+        w = self.room.w
+        waist = {j: v for j, v in joints.items() if j.startswith("waist_")}
+        arm = {j: v for j, v in joints.items() if j not in waist}
+        w.set_joint_targets(self.name, list(arm), list(arm.values()), 0.5)
+        self.room.step(int(self.skew * w.rate))
+        self._joints(waist.keys(), waist.values())
+
+
+@pytest.mark.parametrize("skew", [0.3, 1.0])
+def test_smartpal_grasp_does_not_depend_on_its_waist_and_arm_starting_together(room, skew):
+    """The paper's fetch (experiment 1) with the waist's command late: near the shelf only the
+    arm moves, so the hand stays on its line and the chipstar is not pushed."""
+    sim = SimRoom("smartpal_fetch")
+    try:
+        rcs = {p.id: SimRc(sim, p) for p in PROFILES.values()}
+        rcs[SMARTPAL5.id] = SplitRc(sim, SMARTPAL5, skew)
+        rp = RobotPlanning(room, sim.db, rcs, sim, FakeClock(), shared_ik, RpConfig())
+        for cmd, arg in ((9001, 7001), (9002, 7001)):
+            out = rp.execute(cmd, SMARTPAL5.id, [arg])
+            assert out.result == 1, (cmd, out.message)
+        assert math.dist(sim.can_at_close, sim.start_can) < 0.005
+        assert sim.touches == []
+    finally:
+        sim.w.close()
+
+
 # ===================================================================== estimate (no motion)
 
 

@@ -870,10 +870,11 @@ class RobotPlanning:
 
     def _solve(self, robot: _Robot, world_point: Sequence[float], base: Sequence[float],
                what: str, approach: Sequence[float] | None = None,
-               quick: bool = False) -> IkSolution:
+               quick: bool = False, fixed: Mapping[str, float] | None = None) -> IkSolution:
         """IK for a world point from the robot's base pose; ``approach`` (world direction) for
         the hand's pointing, kept level. ``quick``: from the last solution only (a point next to
-        it), restarting only if that fails. RpError if the hand cannot get within tolerance."""
+        it), restarting only if that fails. ``fixed``: joints held at these values if that
+        reaches the point (else free). RpError if the hand cannot get within tolerance."""
         ik = self._ik(robot)
         target = to_base(base, world_point)
         axis = None
@@ -883,11 +884,16 @@ class RobotPlanning:
                     approach[2])
         level = robot.profile.hand_y_sign if axis is not None else False
         sol = None
+        if fixed:
+            sol = ik.solve(target, approach=axis, level=level, restarts=2, fixed=fixed)
+            if sol.ok and sol.extra.get("orientation_error", 0.0) <= 0.15:
+                return sol
+            sol = None
         if quick:
             last = ik.last
-            fixed = {j: last[j] for j in robot.profile.line_locked}
-            sol = ik.solve(target, approach=axis, level=level, restarts=0, fixed=fixed)
-            if fixed and not sol.ok:
+            locked = {j: last[j] for j in robot.profile.line_locked}
+            sol = ik.solve(target, approach=axis, level=level, restarts=0, fixed=locked)
+            if locked and not sol.ok:
                 sol = ik.solve(target, approach=axis, level=level, restarts=0)
         if sol is None or not sol.ok or sol.extra.get("orientation_error", 0.0) > 0.15:
             full = ik.solve(target, approach=axis, level=level)
@@ -902,13 +908,17 @@ class RobotPlanning:
 
     def _line(self, robot: _Robot, base: Sequence[float], p0: Sequence[float],
               p1: Sequence[float], what: str, axis: Sequence[float] | None,
-              axis0: Sequence[float] | None = None, coarse: bool = False) -> list[IkSolution]:
+              axis0: Sequence[float] | None = None, coarse: bool = False,
+              fixed_to: Mapping[str, float] | None = None) -> list[IkSolution]:
         """IK solutions along the straight line p0 -> p1 (every ``line_step``, p1 included), so
         the hand follows the line instead of the arc a single joint move would take. With
         ``axis0`` the hand's pointing turns gradually from ``axis0`` to ``axis``. ``coarse``:
-        longer steps, for motions in the open (to and from the carry pose)."""
+        longer steps, for motions in the open (to and from the carry pose). ``fixed_to``:
+        these joints turn evenly from where they are to these values along the line (at each
+        point where that reaches it)."""
         step = self.config.line_step * (2.5 if coarse else 1.0)
         n = max(1, int(math.ceil(math.dist(p0, p1) / step)))
+        start = self._ik(robot).last if fixed_to else {}
         out = []
         for k in range(1, n + 1):
             f = k / n
@@ -918,7 +928,8 @@ class RobotPlanning:
                 v = [a0 + (a1 - a0) * f for a0, a1 in zip(axis0, axis, strict=True)]
                 norm = math.sqrt(sum(c * c for c in v))
                 ax = tuple(c / norm for c in v) if norm > 1e-6 else axis
-            out.append(self._solve(robot, p, base, what, ax, quick=True))
+            fixed = {j: start[j] + (v - start[j]) * f for j, v in (fixed_to or {}).items()}
+            out.append(self._solve(robot, p, base, what, ax, quick=True, fixed=fixed))
         return out
 
     def _carry(self, robot: _Robot) -> dict[str, float]:
@@ -973,14 +984,18 @@ class RobotPlanning:
         retract = (pre[0], pre[1], pre[2] + cfg.lift)
         ready = to_world(base, prof.carry_point)
         what = f"object {label(odefn, oid)}"
-        self._solve(robot, obj, base, what, axis)  # reachable at all? (clear message if not)
+        at_obj = self._solve(robot, obj, base, what, axis)  # reachable? (clear message if not)
         self._solve(robot, pre, base, "the pre-grasp point", axis)
         # every hand motion near furniture is a straight line: ready -> pre-grasp -> object,
-        # and back out: lift, retract, ready (the carry pose)
+        # and back out: lift, retract, ready (the carry pose). The waist turns to where the
+        # grasp needs it on the way to the pre-grasp point, in the open: the arm and the waist
+        # are separate units, and a waist that moves during the approach, starting a little
+        # after the arm (two commands), swings the hand sideways into the object.
+        waist = {j: at_obj.joints[j] for j in prof.line_locked}
         ready_s = self._carry(robot)
         forward = (math.cos(base[2]), math.sin(base[2]), 0.0)  # the carry pose's pointing
         to_pre = self._line(robot, base, ready, pre, "the pre-grasp point", axis, forward,
-                            coarse=True)
+                            coarse=True, fixed_to=waist)
         approach = self._line(robot, base, pre, obj, what, axis)
         out = (self._line(robot, base, obj, lifted, "the lift point", axis)
                + self._line(robot, base, lifted, retract, "the retract point", axis)
