@@ -135,6 +135,27 @@ def test_definition_write_on_topic_adds_a_task(publisher, reader):
     assert [r.id for r in reader(name="Tea Please")] == [8006]
 
 
+def test_a_writer_whose_connection_ended_is_connected_again(db_node, publisher, reader):
+    """rospy's subscriber never connects again to a publisher whose connection ended (seen in
+    a bringup: two publisher updates racing left the DB without sensing). The DB node finds
+    publishers of tms_db_data without a connection to it and subscribes again."""
+    _, log, _ = db_node
+    publish(publisher, {"id": 6019, "sensor": 3005, "x": 1.5})
+    wait_for(lambda: reader(id=6019, sensor=3005), 10.0, what="a write before the cut")
+    for conn in list(publisher.impl.connections):  # the link ends at the publisher's side
+        conn.close()
+    wait_for(lambda: publisher.get_num_connections() == 0, 5.0, what="the link closed")
+
+    def stored() -> bool:
+        publish(publisher, {"id": 6019, "sensor": 3005, "x": 2.5})
+        rows = reader(id=6019, sensor=3005)
+        return bool(rows) and rows[0].x == 2.5
+
+    wait_for(stored, 20.0, interval=0.2, what="a write after the link was made again")
+    text = log.read_text(errors="replace")
+    assert "no connection from" in text and "connecting again" in text, text[-2000:]
+
+
 def test_db_client(db_node):
     client = DbClient()
     try:
