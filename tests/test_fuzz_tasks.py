@@ -20,7 +20,7 @@ from pathlib import Path
 
 import figures
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rosutil import wait_for
 
@@ -641,8 +641,12 @@ def test_fuzzed_task_rows_through_tms_ts_master(rospy_node, system, status_log, 
         final = status_log.final(resp.run_id, timeout=BOUND)
         assert final.state == "succeeded", final.message
 
+    # about 1 in 10 generated strings is a runnable task: at make test's count a run could draw
+    # none (seen once), so each branch also gets an explicit example
     @_settings(SYSTEM_N)
     @given(SYSTEM_INPUTS)
+    @example("9001$oid 9002$oid 9003$uid + + ")
+    @example("9001$oid |")
     def prop(text):
         write_task(rospy_node, FUZZ_TASK, "fuzz", text)
         before = len(rp.calls)
