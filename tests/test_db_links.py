@@ -18,7 +18,7 @@ def test_linked_reads_outgoing_connections_to_the_subscriber():
     assert not linked([[3, ME, "i", "TCPROS", TOPIC, True]], TOPIC, ME)  # incoming: not it
     assert not linked([[3, "/other", "o", "TCPROS", TOPIC, True]], TOPIC, ME)
     assert not linked([[3, ME, "o", "TCPROS", TOPIC, False]], TOPIC, ME)  # roscpp: not connected
-    assert not linked([[3, ME, "o"], []], TOPIC, ME)  # malformed entries are no link
+    assert not linked([[3, ME, "o"], [], None, "o", 7], TOPIC, ME)  # malformed: no link
 
 
 def test_a_missing_link_is_nudged_after_grace_checks_then_subscribed_for_again():

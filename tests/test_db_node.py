@@ -7,6 +7,7 @@ import json
 import math
 import os
 import signal
+import time
 
 import pytest
 from rosutil import rosrun, stop_process, wait_for
@@ -135,25 +136,67 @@ def test_definition_write_on_topic_adds_a_task(publisher, reader):
     assert [r.id for r in reader(name="Tea Please")] == [8006]
 
 
-def test_a_writer_whose_connection_ended_is_connected_again(db_node, publisher, reader):
-    """rospy's subscriber never connects again to a publisher whose connection ended (seen in
-    a bringup: two publisher updates racing left the DB without sensing). The DB node finds
-    publishers of tms_db_data without a connection to it and subscribes again."""
-    _, log, _ = db_node
-    publish(publisher, {"id": 6019, "sensor": 3005, "x": 1.5})
-    wait_for(lambda: reader(id=6019, sensor=3005), 10.0, what="a write before the cut")
+def _cut_and_heal(publisher, reader, x: float) -> None:
+    """Close the writer's connection at the publisher's end; its next write must be stored."""
+    publish(publisher, {"id": 6019, "sensor": 3005, "x": x - 1.0})
+    wait_for(lambda: reader(id=6019, sensor=3005) and reader(id=6019, sensor=3005)[0].x == x - 1,
+             10.0, what="a write before the cut")
     for conn in list(publisher.impl.connections):  # the link ends at the publisher's side
         conn.close()
     wait_for(lambda: publisher.get_num_connections() == 0, 5.0, what="the link closed")
 
     def stored() -> bool:
-        publish(publisher, {"id": 6019, "sensor": 3005, "x": 2.5})
+        publish(publisher, {"id": 6019, "sensor": 3005, "x": x})
         rows = reader(id=6019, sensor=3005)
-        return bool(rows) and rows[0].x == 2.5
+        return bool(rows) and rows[0].x == x
 
     wait_for(stored, 20.0, interval=0.2, what="a write after the link was made again")
+
+
+def test_a_writer_whose_connection_ended_is_connected_again(db_node, publisher, reader):
+    """rospy's subscriber never connects again to a publisher whose connection ended (seen in
+    a bringup: two publisher updates racing left the DB without sensing). The DB node finds
+    publishers of tms_db_data without a connection to it and subscribes again."""
+    _, log, _ = db_node
+    _cut_and_heal(publisher, reader, 2.5)
     text = log.read_text(errors="replace")
     assert "no connection from" in text and "connecting again" in text, text[-2000:]
+
+
+def test_link_checks_go_on_past_a_publisher_that_answers_garbage(rospy_node, db_node,
+                                                                 publisher, reader):
+    """A registered publisher whose address answers with something that is not HTTP (a port
+    reused by another server) is skipped; the check keeps running and still heals a writer."""
+    import socket
+    import threading
+    import xmlrpc.client
+
+    import rosgraph
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            with conn:
+                conn.recv(4096)
+                conn.sendall(b"not http at all\r\n\r\n")
+
+    threading.Thread(target=serve, daemon=True).start()
+    master = xmlrpc.client.ServerProxy(rosgraph.get_master_uri())
+    fake, api = "/garbage_writer", f"http://127.0.0.1:{port}/"
+    code, msg, _ = master.registerPublisher(fake, "/tms_db_data", "tms_msg_db/TmsdbStamped", api)
+    assert code == 1, msg
+    try:
+        time.sleep(3 * 2.0)  # a few of the DB's link checks see it
+        _cut_and_heal(publisher, reader, 4.5)
+    finally:
+        master.unregisterPublisher(fake, "/tms_db_data", api)
+        server.close()
 
 
 def test_db_client(db_node):

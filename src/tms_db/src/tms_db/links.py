@@ -26,8 +26,8 @@ def linked(bus_info: Iterable[Sequence[object]], topic: str, subscriber: str) ->
     ``subscriber`` (a node name); entries are [id, destination, direction, transport, topic,
     connected, ...] as the slave API gives them."""
     for entry in bus_info:
-        if len(entry) < 6:
-            continue
+        if not isinstance(entry, list | tuple) or len(entry) < 6:
+            continue  # not an entry of the slave API's form
         _, dest, direction, _, name, connected = entry[:6]
         if direction == "o" and name == topic and dest == subscriber and connected:
             return True
