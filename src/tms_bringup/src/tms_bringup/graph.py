@@ -14,27 +14,11 @@ from concurrent.futures import ThreadPoolExecutor
 import rosgraph
 import rosnode
 
-__all__ = ["BoundedTransport", "bounded_proxy", "forget_stale_nodes", "stale_nodes"]
+from tms_db.links import bounded_proxy
+
+__all__ = ["bounded_proxy", "forget_stale_nodes", "stale_nodes"]
 
 _CALLER = "/tms_bringup_graph"
-
-
-class BoundedTransport(xmlrpc.client.Transport):
-    """XML-RPC over HTTP with a bound on connect and read: a hung peer must not hang us."""
-
-    def __init__(self, timeout: float) -> None:
-        super().__init__()
-        self._timeout = timeout
-
-    def make_connection(self, host):  # noqa: ANN001, ANN201 - xmlrpc.client's signature
-        conn = super().make_connection(host)
-        conn.timeout = self._timeout
-        return conn
-
-
-def bounded_proxy(uri: str, timeout: float) -> xmlrpc.client.ServerProxy:
-    """An XML-RPC proxy to ``uri`` whose every call gives up after ``timeout`` wall seconds."""
-    return xmlrpc.client.ServerProxy(uri, transport=BoundedTransport(timeout))
 
 
 def _answers_as(name: str, api: str, timeout: float) -> bool:

@@ -10,7 +10,8 @@ connection to it, and acts when one has had none for ``grace`` checks in a row.
 
 :func:`linked` reads a ``getBusInfo`` answer; :class:`LinkWatch` counts the misses and says
 when to tell the subscriber about the publisher again and when to subscribe again;
-:class:`BoundedTransport` bounds each XML-RPC call.
+:class:`BoundedTransport` / :func:`bounded_proxy` bound each XML-RPC call (the bringup uses them
+too: tms_db is the lowest package of the workspace).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import http.client
 import xmlrpc.client
 from collections.abc import Iterable, Sequence
 
-__all__ = ["BoundedTransport", "LinkWatch", "linked"]
+__all__ = ["BoundedTransport", "LinkWatch", "bounded_proxy", "linked"]
 
 
 def linked(bus_info: Iterable[Sequence[object]], topic: str, subscriber: str) -> bool:
@@ -72,3 +73,8 @@ class BoundedTransport(xmlrpc.client.Transport):
         conn = super().make_connection(host)
         conn.timeout = self.timeout
         return conn
+
+
+def bounded_proxy(uri: str, timeout: float) -> xmlrpc.client.ServerProxy:
+    """An XML-RPC proxy to ``uri`` whose every call gives up after ``timeout`` wall seconds."""
+    return xmlrpc.client.ServerProxy(uri, transport=BoundedTransport(timeout))
