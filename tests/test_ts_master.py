@@ -552,6 +552,6 @@ def test_each_run_is_handed_to_the_live_view_and_taken_off_with_its_outcome(rig)
     got = r.tm.request(req(robot=A))
     r.reporter.wait(got.run_id)
     time.sleep(0.05)
-    path = f"/run_{got.run_id}"
+    path = f"/run_{got.run_id}_get_object"  # run id and task name: the viewer shows the label
     assert view.log == [("add", path, "SeriesContainer", A),
                         ("remove", path, "ENDED succeeded")]

@@ -5,10 +5,13 @@ scheduler run as real nodes started through the Python bringup.
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import pytest
 from doubles.rp_double import RpCmdDouble
+from doubles.smach_viewer_model import ViewerModel
+from rosutil import wait_for
 from tms_system import StatusLog, TmsSystem, request, write_task
 
 ROBOT_SP5, ROBOT_KXP = 2002, 2006
@@ -72,6 +75,62 @@ def test_every_seeded_task_succeeds(rospy_node, log, rp, task_id):
     if task_id == 8004:  # explicit poses keep their fractions (the original truncated them)
         assert [list(c.arg) for c in rp.calls] == [
             [-1.0, 5.5, 2.0, -1.5708], [-1.0, 2.0, 3.0, 1.5708], [-1.0, 5.5, 2.0, -1.5708]]
+
+
+def test_two_runs_in_a_row_stay_drawable_by_smach_viewer(rospy_node, log, rp):
+    """What tms_ts_master publishes for smach_viewer, fed to a model of the released viewer
+    (tests/doubles/smach_viewer_model.py; its rules are stated in tests/test_ts_introspection.py
+    test_runs_one_after_another_stay_drawable_by_smach_viewer): two runs one after the other,
+    the second started after the first ended, are drawn under one root, both at once."""
+    from smach_msgs.msg import SmachContainerStatus, SmachContainerStructure
+
+    model, lock = ViewerModel(), threading.Lock()
+
+    def feed(kind):
+        def cb(msg):
+            fields = {k: getattr(msg, k) for k in msg.__slots__ if k != "header"}
+            with lock:
+                getattr(model, kind)(fields)
+        return cb
+
+    subs = [rospy_node.Subscriber("/tms_ts/smach/container_structure", SmachContainerStructure,
+                                  feed("structure"), queue_size=200),
+            rospy_node.Subscriber("/tms_ts/smach/container_status", SmachContainerStatus,
+                                  feed("status"), queue_size=200)]
+    try:
+        wait_for(lambda: all(s.get_num_connections() > 0 for s in subs), 10,
+                 what="subscriptions to the smach_viewer topics")
+        first, done1 = run_ok(rospy_node, log, 8005, ROBOT_KXP, CHIPSTAR, USER, 5001)
+        second, done2 = run_ok(rospy_node, log, 8001, ROBOT_SP5, CHIPSTAR, USER)
+        assert (done1.state, done2.state) == ("succeeded", "succeeded")
+        labels = [f"run_{first.run_id}_simple_task", f"run_{second.run_id}_get_object"]
+        root = "/ROS_TMS"
+
+        def both_drawn_ended() -> bool:
+            with lock:
+                node = model.containers.get(root)
+                return (node is not None and labels[0] in node.children
+                        and labels[1] in node.children and not node.active
+                        and all(model.containers.get(f"{root}/{lb}") is not None
+                                and model.containers[f"{root}/{lb}"].info.startswith("ENDED")
+                                for lb in labels))
+
+        # bounded by the 2 s heartbeat, which also repairs a status that overtook its
+        # structure (they travel on two connections)
+        wait_for(both_drawn_ended, 10, what="both runs drawn, ended, under the root")
+        with lock:
+            assert model.top == [root]
+            label, children = model.tree()  # raises as wx does if there were a second root
+            assert label == "ROS_TMS"
+            assert [c for c, _ in children][-2:] == labels
+            assert {f"{root}/{lb}" for lb in labels} <= set(model.drawn())
+            assert model.decode_errors == [] and model.dangling() == []
+            run = model.containers[f"{root}/{labels[1]}"]
+            assert run.children == ["move", "grasp", "give"] and run.active == ["None"]
+            assert run.local_data["run_id"] == second.run_id
+    finally:
+        for sub in subs:
+            sub.unregister()
 
 
 def overlap(a, b) -> bool:

@@ -113,7 +113,8 @@ class Executor:
 
     @staticmethod
     def introspection_path(run: Run) -> str:
-        return introspection.run_path(run.run_id)
+        # the viewer shows only a path's last segment: id and task name both belong in it
+        return introspection.run_path(run.run_id, run.task_name)
 
     def __call__(self, run: Run) -> tuple[str, str]:
         path = self.introspection_path(run)

@@ -4,14 +4,25 @@ smach_ros's ``IntrospectionServer`` is not available on this platform; this modu
 same messages (as plain field dicts) so a real smach_viewer shows our runs. The ROS side
 (publishers, header stamps) is :mod:`tms_ts.introspection_ros`.
 
-Protocol facts (from smach_ros's introspection server and smach_viewer):
+Layout: ONE root container (``/ROS_TMS``, as the original ROS-TMS) whose children are the runs,
+``/ROS_TMS/run_12_get_object`` (run id and task name in the label), each with its machine's
+containers below it. The root lists every running run and the last ``keep_ended`` (3) ended
+ones; its structure goes out again whenever a run is added or leaves that list, and its status's
+``active_states`` are the running runs' labels (smach_viewer highlights those).
+
+Protocol facts (smach_ros's introspection server, noetic-devel; smach_viewer 4.1.0, whose rules
+tests/test_ts_introspection.py states and checks against a model of the viewer):
 
 * Topics are ``<server>/smach/container_structure`` and ``<server>/smach/container_status``;
   smach_viewer finds servers by the status topic's type and strips that suffix.
 * One message of each kind per *container* (leaves are only names in ``children``). A container's
-  path is its parent's path + ``/`` + its label; a tree's root has the path given at ``add``. The
-  viewer treats a path whose parent path is ``''`` (``/run_12``) as a top-level tree, so several
-  roots on one server are shown side by side.
+  path is its parent's path + ``/`` + its label; the label (last segment) is all the viewer shows
+  of it. The viewer takes every path whose parent path is ``''`` as a root of its tree view and
+  never forgets one; wx's tree allows one root, so a second top-level path ever seen stops the
+  viewer (``AddRoot(): tree can have only one root``). Hence the single root above.
+* The viewer never deletes a container either: a run leaves the view only because its parent's
+  ``children`` no longer name it; a status for a path whose structure it has not seen is dropped.
+  So structures go out parents first and before their statuses, and the heartbeat resends all.
 * Structure: ``children`` = child labels in order; one edge per (outcome, from, to) in
   ``internal_outcomes``/``outcomes_from``/``outcomes_to``: for a StateMachine every transition
   of every child, ``to`` being ``'None'`` where the outcome falls through to the container
@@ -19,16 +30,18 @@ Protocol facts (from smach_ros's introspection server and smach_viewer):
   entry of its outcome map (child outcome, child, container outcome). Our parallel block decides
   by a policy instead of an outcome map, so it gets the edges of that policy: each child's
   succeeded/aborted/preempted leads to the block's outcome of the same name.
-  ``container_outcomes`` = the container's registered outcomes.
+  ``container_outcomes`` = the container's registered outcomes. The root has no edges and no
+  outcomes: runs are not states of one machine.
 * Status: ``initial_states`` (StateMachine: its initial label; Concurrence: every child),
   ``active_states`` (StateMachine: ``[current label]``, ``['None']`` when not running;
   Concurrence: the children still running), ``local_data`` and a free ``info`` text
   (``HEARTBEAT`` for the periodic ones, as upstream).
 * ``local_data`` is what the viewer unpickles: upstream (noetic) sends
-  ``base64(pickle.dumps(userdata, protocol 2))`` as ASCII text, which current smach_viewer
-  decodes. We send a pickle of a plain dict of builtins that *we* make (run id, task name, robot
-  id ...), never the machine's userdata, and never an empty string (the viewer's unpickling of
-  it fails). Nothing here ever unpickles anything.
+  ``base64(pickle.dumps(userdata, protocol 2))`` as ASCII text, which smach_viewer 4.1.0 decodes
+  (its later master branch unpickles the text itself and so decodes no base64 at all). We send a
+  pickle of a plain dict of builtins that *we* make (run id, task name, robot id ...), never the
+  machine's userdata, and never an empty string (the viewer's unpickling of it fails). Nothing
+  here ever unpickles anything.
 * ``<server>/smach/container_init`` (SmachContainerInitialStatusCmd) is deliberately not
   subscribed: it carries a pickle from any node on the master (unpickling it would run whatever
   code it names) and would restart a container at another state, skipping subtasks behind the
@@ -37,7 +50,7 @@ Protocol facts (from smach_ros's introspection server and smach_viewer):
 Threading: smach calls the callbacks on its own threads, inside a Concurrence even while holding
 its internal lock, many times a second. A callback only snapshots the container's active states
 into a bounded FIFO; one worker thread builds and publishes the messages in that order, and also
-republishes every tree every ``period`` s.
+republishes the root and every listed run every ``period`` s.
 """
 from __future__ import annotations
 
@@ -56,13 +69,16 @@ from typing import Any
 from tms_ts.containers import OUTCOMES, ParallelContainer
 from tms_ts.smach_compat import smach
 
-__all__ = ["Introspector", "STATUS_TOPIC", "STRUCTURE_TOPIC", "encode_local_data",
-           "run_path", "status_fields", "structure_fields"]
+__all__ = ["Introspector", "KEEP_ENDED", "ROOT", "STATUS_TOPIC", "STRUCTURE_TOPIC",
+           "encode_local_data", "run_path", "status_fields", "structure_fields"]
 
 STATUS_TOPIC = "/smach/container_status"
 STRUCTURE_TOPIC = "/smach/container_structure"
 PICKLE_PROTOCOL = 2  # upstream's choice; loadable by every Python a viewer may run on
 MAX_QUEUE = 10000    # pending status snapshots kept; beyond that the oldest are dropped
+ROOT = "/ROS_TMS"    # the one top-level container every run hangs under (as the original's)
+KEEP_ENDED = 3       # ended runs still listed under the root (the most recent ones)
+MAX_KEEP_ENDED = 1000
 _PLAIN = (str, int, float, bool, type(None))
 _PATH_RE = re.compile(r"^(/[A-Za-z0-9_.\-]+)+$")
 
@@ -84,6 +100,14 @@ def _check_path(path: str) -> str:
     if not isinstance(path, str) or not _PATH_RE.match(path):
         raise ValueError(f"introspection path {path!r} must look like '/run_12' (a '/' then "
                          "letters, digits, '_', '.', '-'; no trailing '/')")
+    return path
+
+
+def _check_segment(path: str, what: str) -> str:
+    # one segment: a run sits directly under the root, and the root directly under '/'
+    if _check_path(path).count("/") != 1:
+        raise ValueError(f"introspection {what} {path!r} must be one segment like '/run_12', "
+                         "not a nested path")
     return path
 
 
@@ -187,35 +211,53 @@ def status_fields(container: Any, path: str, info: str = "",
 
 @dataclass(eq=False)
 class _Tree:
-    path: str
-    nodes: list[tuple[str, Any]]
+    name: str                        # as given to add: '/run_12_get_object'
+    path: str                        # as published: '/ROS_TMS/run_12_get_object'
+    nodes: list[tuple[str, Any]]     # (path, container), parents first; emptied once ended
     structures: list[dict[str, Any]]
     local_data: str
     hooks: list[tuple[Any, str, tuple]] = field(default_factory=list)  # (container, list, entry)
     live: bool = True
+    final: list[tuple] = field(default_factory=list)  # ended: (path, initial, active) of each
+
+    @property
+    def label(self) -> str:
+        return self.name[1:]
 
 
 class Introspector:
     """Publishes structure and status of added container trees through two callables.
 
+    Every tree hangs under one root container ``root`` (default ``/ROS_TMS``): ``add('/run_12',
+    sm)`` publishes ``sm`` as ``/ROS_TMS/run_12``. The root lists the running trees and the last
+    ``keep_ended`` removed ones (their final status is kept and republished), oldest first.
+
     ``publish_structure(fields)`` / ``publish_status(fields)`` get one dict per container (the
     message fields but ``header``); they are called from one worker thread, in event order, and
     may raise (logged, never passed on). ``period`` s after the last heartbeat (by ``clock``)
-    every tree is republished. ``log`` receives warnings (default: this module's logger).
+    the root and every listed tree are republished. ``log`` receives warnings (default: this
+    module's logger).
     """
 
     def __init__(self, publish_structure: Callable[[dict], None],
                  publish_status: Callable[[dict], None], period: float = 2.0,
                  clock: Callable[[], float] = time.monotonic,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, root: str = ROOT,
+                 keep_ended: int = KEEP_ENDED) -> None:
         if isinstance(period, bool) or not isinstance(period, int | float) or not (
                 math.isfinite(period) and period > 0):
             raise ValueError(f"period {period!r} must be a positive number of seconds")
+        _check_segment(root, "root")
+        if isinstance(keep_ended, bool) or not isinstance(keep_ended, int) or not (
+                0 <= keep_ended <= MAX_KEEP_ENDED):
+            raise ValueError(f"keep_ended {keep_ended!r} must be an integer 0..{MAX_KEEP_ENDED}")
         self._pub_structure, self._pub_status = publish_structure, publish_status
         self.period = float(period)
+        self.root, self.keep_ended = root, keep_ended
         self._clock = clock
         self._warn = log or _log.warning
-        self._trees: dict[str, _Tree] = {}
+        self._trees: dict[str, _Tree] = {}   # running, by name
+        self._shown: dict[str, _Tree] = {}   # the root's children, by name, in order of add
         self._queue: deque = deque()
         self._cond = threading.Condition()
         self._queued = 0      # items ever queued (structure bursts count as one)
@@ -230,52 +272,83 @@ class Introspector:
 
     # ---------------------------------------------------------------- public API
     def add(self, path: str, container: Any, local_data: dict[str, Any] | None = None) -> None:
-        """Start publishing the tree rooted at ``container`` under root path ``path``.
+        """Start publishing the tree rooted at ``container`` as the root's child ``path``
+        (one segment, e.g. ``/run_12_get_object``).
 
-        Publishes its structure and status at once, then a status on every start, transition
-        and termination of any container in it. Raises ValueError/TypeError for a bad path,
-        a path already added, a non-container or unplain ``local_data``.
+        Publishes the root's new structure, the tree's structure, then their status at once,
+        then a status on every start, transition and termination of any container in it.
+        Re-adding the name of a listed ended tree replaces it. Raises ValueError/TypeError for a
+        bad path, a path already running, a non-container or unplain ``local_data``.
         """
-        _check_path(path)
+        _check_segment(path, "path")
         if not isinstance(container, smach.Container):
             raise TypeError(f"introspection of {path!r}: {type(container).__name__} is not a "
                             "smach container")
         encoded = encode_local_data(local_data)
-        nodes = _containers(container, path)
-        tree = _Tree(path, nodes, [_structure(c, p) for p, c in nodes], encoded)
+        full = self.root + path
+        nodes = _containers(container, full)
+        tree = _Tree(path, full, nodes, [_structure(c, p) for p, c in nodes], encoded)
         with self._cond:
             if self._closed:
                 raise RuntimeError("introspection is closed")
             if path in self._trees:
                 raise ValueError(f"introspection path {path!r} is already added")
-            self._trees[path] = tree
-            self._push(("structure", tree))
+            self._shown.pop(path, None)  # an ended tree of that name: listed again at the end
+            self._trees[path] = self._shown[path] = tree
+            # parent before child: the viewer draws a new container at once only if its parent
+            # is known, and drops the status of a container whose structure it has not seen
+            self._push(("structure", [self._root_structure()]))
+            self._push(("structure", tree.structures))
+            self._push(("status", *self._root_status(f"ADDED {tree.label}")))
             for p, c in nodes:
                 self._push(("status", p, *_states(c), encoded, "INITIAL"))
         for p, c in nodes:
             self._hook(tree, p, c)
 
     def remove(self, path: str, info: str = "REMOVED") -> bool:
-        """Stop publishing ``path``'s tree after a final status of each of its containers
-        (``info`` as its text). Returns False if ``path`` was not added (nothing to do)."""
+        """End ``path``'s tree: a final status of each of its containers (``info`` as its
+        text), kept under the root as one of the last ``keep_ended`` ended trees (the oldest
+        beyond that leaves the root's children). Returns False if ``path`` is not running."""
         with self._cond:
             tree = self._trees.pop(path, None)
             if tree is None:
                 return False
             tree.live = False
+            info = str(info)
             for p, c in tree.nodes:
-                self._push(("status", p, *_states(c), tree.local_data, str(info)))
+                try:
+                    initial, active = _states(c)
+                except Exception as exc:  # noqa: BLE001 - the run has ended; still list it
+                    self._failed(f"introspection status of {p!r} failed: {exc!r}")
+                    initial, active = [], []
+                tree.final.append((p, initial, active, tree.local_data, info))
+                self._push(("status", p, initial, active, tree.local_data, info))
+            tree.nodes = []  # the machine is not kept alive for the view
+            ended = [name for name, t in self._shown.items() if not t.live]
+            for name in ended[:max(0, len(ended) - self.keep_ended)]:
+                del self._shown[name]
+            # the root's status before its structure: smach_viewer 4.1.0 misses a change that
+            # arrives while it lays out a new structure (its graph thread waits without a
+            # predicate), and a layout made after the status draws the run as ended
+            self._push(("status", *self._root_status(f"ENDED {tree.label}")))
+            self._push(("structure", [self._root_structure()]))
         for container, attr, entry in tree.hooks:
             try:  # leave the machine as we found it (smach has no unregister)
                 getattr(container, attr).remove(entry)
             except (AttributeError, ValueError):
                 pass
+        tree.hooks = []
         return True
 
     def paths(self) -> list[str]:
-        """Root paths currently added."""
+        """Paths (as given to ``add``) of the trees running now."""
         with self._cond:
             return list(self._trees)
+
+    def shown(self) -> list[str]:
+        """Published paths of the root's children: running trees and the kept ended ones."""
+        with self._cond:
+            return [t.path for t in self._shown.values()]
 
     def flush(self, timeout: float = 2.0) -> bool:
         """Wait (at most ``timeout`` s) until everything queued so far is published."""
@@ -297,6 +370,21 @@ class Introspector:
             self._cond.notify_all()
         self._worker.join(max(0.0, timeout))
         return not self._worker.is_alive()
+
+    # ---------------------------------------------------------------- the root
+    def _root_structure(self) -> dict[str, Any]:
+        # caller holds self._cond
+        return {"path": self.root, "children": [t.label for t in self._shown.values()],
+                "internal_outcomes": [], "outcomes_from": [], "outcomes_to": [],
+                "container_outcomes": []}
+
+    def _root_status(self, info: str) -> tuple:
+        # caller holds self._cond; (path, initial, active, local_data, info) as queued
+        running = [t.label for t in self._shown.values() if t.live]
+        ended = [t.label for t in self._shown.values() if not t.live]
+        data = encode_local_data({"running": running, "ended": ended,
+                                  "keep_ended": self.keep_ended})
+        return self.root, [], running, data, info
 
     # ---------------------------------------------------------------- smach side
     def _hook(self, tree: _Tree, path: str, container: Any) -> None:
@@ -383,10 +471,19 @@ class Introspector:
 
     def _heartbeat(self) -> None:
         with self._cond:
-            trees = list(self._trees.values())
-        for tree in trees:
-            self._publish(("structure", tree))
-            for p, c in tree.nodes:
+            root = self._root_structure()
+            root_status = self._root_status("HEARTBEAT")
+            trees = [(t, t.live, list(t.nodes), list(t.final)) for t in self._shown.values()]
+        self._publish(("structure", [root]))
+        for tree, _live, _nodes, _final in trees:
+            self._publish(("structure", tree.structures))
+        self._publish(("status", *root_status))
+        for tree, live, nodes, final in trees:
+            if not live:  # ended: its last status again, as it was
+                for p, initial, active, data, info in final:
+                    self._publish(("status", p, initial, active, data, info))
+                continue
+            for p, c in nodes:
                 try:
                     states = _states(c)
                 except Exception as exc:  # noqa: BLE001
@@ -398,7 +495,7 @@ class Introspector:
         if item[0] == "structure":
             # a copy each time: the callee may keep or change what it gets
             messages = [{k: list(v) if isinstance(v, list) else v for k, v in fields.items()}
-                        for fields in item[1].structures]
+                        for fields in item[1]]
             publish = self._pub_structure
         else:
             messages, publish = [_status(*item[1:])], self._pub_status

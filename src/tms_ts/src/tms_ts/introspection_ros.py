@@ -17,13 +17,15 @@ import rospy
 from std_msgs.msg import Header
 
 from smach_msgs.msg import SmachContainerStatus, SmachContainerStructure
-from tms_ts.introspection import STATUS_TOPIC, STRUCTURE_TOPIC, Introspector
+from tms_ts.introspection import KEEP_ENDED, ROOT, STATUS_TOPIC, STRUCTURE_TOPIC, Introspector
 
 __all__ = ["IntrospectionPublisher"]
 
 
 class IntrospectionPublisher:
-    """Publishes every added container tree on ``<server_name>/smach/...``.
+    """Publishes every added container tree on ``<server_name>/smach/...``, each as a child of
+    the one root container ``root`` (``/ROS_TMS``), which also lists the last ``keep_ended``
+    ended trees.
 
     ``add(path, container, local_data)``, ``remove(path, info)``, ``flush(timeout)`` and
     ``close(timeout)`` are :class:`~tms_ts.introspection.Introspector`'s; header stamps are
@@ -31,7 +33,8 @@ class IntrospectionPublisher:
     """
 
     def __init__(self, server_name: str = "/tms_ts", period: float = 2.0,
-                 queue_size: int = 100) -> None:
+                 queue_size: int = 100, root: str = ROOT,
+                 keep_ended: int = KEEP_ENDED) -> None:
         name = server_name.rstrip("/") if isinstance(server_name, str) else server_name
         if not isinstance(name, str) or not name or not rosgraph.names.is_legal_name(name):
             raise ValueError(f"introspection server name {server_name!r} is not a legal ROS "
@@ -44,7 +47,8 @@ class IntrospectionPublisher:
         self._status_pub = rospy.Publisher(self.status_topic, SmachContainerStatus,
                                            queue_size=queue_size)
         self.introspector = Introspector(self._send_structure, self._send_status,
-                                         period=period, log=rospy.logwarn)
+                                         period=period, log=rospy.logwarn, root=root,
+                                         keep_ended=keep_ended)
 
     def _send_structure(self, fields: dict) -> None:
         self._structure_pub.publish(
@@ -55,11 +59,11 @@ class IntrospectionPublisher:
             SmachContainerStatus(header=Header(stamp=rospy.Time.now()), **fields))
 
     def add(self, path: str, container: Any, local_data: dict[str, Any] | None = None) -> None:
-        """Publish ``container``'s tree under root path ``path`` (see Introspector.add)."""
+        """Publish ``container``'s tree as the root's child ``path`` (see Introspector.add)."""
         self.introspector.add(path, container, local_data)
 
     def remove(self, path: str, info: str = "REMOVED") -> bool:
-        """Final status of ``path``'s tree, then stop publishing it (see Introspector.remove)."""
+        """Final status of ``path``'s tree, kept among the ended (see Introspector.remove)."""
         return self.introspector.remove(path, info)
 
     def flush(self, timeout: float = 2.0) -> bool:

@@ -289,8 +289,10 @@ class TaskSchedulerNode:
                                     float(rospy.get_param("~estimate_call_timeout", 5.0)))
         self.introspection = None
         if rospy.get_param("~introspection", True):
-            self.introspection = IntrospectionPublisher(rospy.get_param("~smach_server",
-                                                                        "/tms_ts"))
+            self.introspection = IntrospectionPublisher(
+                rospy.get_param("~smach_server", "/tms_ts"),
+                root=rospy.get_param("~smach_root", "/ROS_TMS"),
+                keep_ended=rospy.get_param("~smach_keep_ended", 3))
         self.executor = Executor(
             self.timing, self.reporter,
             service_name=rospy.get_param("~rp_service", "rp_cmd"),
