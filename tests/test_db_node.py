@@ -435,3 +435,25 @@ def test_journal_and_reader_on_postgresql(rospy_node, pg_server, tmp_path):
             db.close()
             stop_process(proc)
     pg_server.drop_database(url)
+
+
+def test_reset_state_service_replaces_rows_and_rejects_bad_input(db_node, reader, publisher):
+    from tms_db.client import reset_state
+
+    proc, log, _ = db_node
+    publish(publisher, {"id": 7006, "place": 1001, "state": 1})  # a run left it with the user
+    wait_for(lambda: [(r.place, r.state) for r in reader(id=7006)][:1] == [(1001, 1)], 10.0,
+             what="the write of 7006")
+    resp = reset_state([7006], [{"id": 7006, "sensor": 3002, "x": 6.95, "y": 3.25, "z": 0.5,
+                                 "place": 6003, "state": 1}],
+                       source="/test", reason="room started over")
+    assert (resp.result, resp.removed, resp.stored, resp.epoch) == (1, 1, 1, 1)
+    assert "state reset 1 by /test (room started over)" in resp.message
+    assert [(r.sensor, r.place, r.state) for r in reader(id=7006)] == [(3002, 6003, 1)]
+    with pytest.raises(DbError) as err:  # the node's check, named; nothing changed
+        reset_state([7006], [{"id": 7006, "sensor": 3002, "x": math.inf}], source="/test")
+    assert "reset record 0 (id 7006): field 'x' = inf is not finite" in str(err.value)
+    assert [(r.sensor, r.place) for r in reader(id=7006)] == [(3002, 6003)]
+    with pytest.raises(DbUnavailable, match="nobody/reset_state not available within 0.3 s"):
+        reset_state([7006], [], service="nobody/reset_state", timeout=0.3)
+    assert proc.poll() is None

@@ -180,6 +180,109 @@ def test_read_by_type_and_place(store):
     assert [r["id"] for r in store.read({"place": 2002})] == [7001]
 
 
+# ----------------------------------------------------------------- an object is in one place
+
+def locating(store, oid):
+    """(sensor, place, state) of every current row of ``oid`` that locates it (state != 0)."""
+    return sorted((r["sensor"], r["place"], r["state"]) for r in store.current(oid)
+                  if r["state"] != 0)
+
+
+def test_the_latest_write_locating_an_object_wins(store):
+    # the seed has the chipstar on the shelf (sensor 0); the cabinet sees it on the small table
+    store.write([{"id": 7001, "sensor": 3002, "x": 6.7, "y": 2.56, "z": 0.57, "place": 6003,
+                  "state": 1}])
+    assert locating(store, 7001) == [(3002, 6003, 1)]
+    seed_row = store.current_all()[(7001, 0)]  # (sensor 0 in a read means every sensor)
+    assert (seed_row["state"], seed_row["place"], seed_row["x"]) == (0, 0, 4.25)  # pose kept
+    # robot planning grasps it: the cabinet's row no longer places it on the table
+    store.write([{"id": 7001, "x": 6.7, "y": 2.4, "z": 0.9, "place": 2006, "state": 2}])
+    assert locating(store, 7001) == [(0, 2006, 2)]
+    assert store.current(7001, sensor=3002)[0]["state"] == 0
+    # ... and hands it over; the cabinet retracts its own row too (state 0 locates nothing)
+    store.write([{"id": 7001, "x": 6.5, "y": 1.4, "z": 1.0, "place": 1001, "state": 1}])
+    store.write([{"id": 7001, "sensor": 3002, "x": 6.7, "y": 2.56, "z": 0.57}])
+    assert locating(store, 7001) == [(0, 1001, 1)]
+    # the current data is the row that locates it, though the cabinet wrote later
+    first = store.current(7001)[0]
+    assert (first["sensor"], first["place"], first["state"]) == (0, 1001, 1)
+    [merged] = store.by_name("chipstar")
+    assert (merged["sensor"], merged["place"], merged["state"]) == (0, 1001, 1)
+    assert 7001 in [r["id"] for r in store.by_place(1001)]
+    assert 7001 not in [r["id"] for r in store.by_place(6003)] + \
+        [r["id"] for r in store.by_place(0)]
+    # the person puts it back on the table: the cabinet's sighting outdates planning's row
+    store.write([{"id": 7001, "sensor": 3002, "x": 6.7, "y": 2.56, "z": 0.57, "place": 6003,
+                  "state": 1}])
+    assert locating(store, 7001) == [(3002, 6003, 1)]
+    assert [r["id"] for r in store.by_place(6003)][:1] == [7001]
+    # the history keeps what each sensor said, in order
+    said = [(r["sensor"], r["place"], r["state"]) for r in reversed(store.history(7001))]
+    assert said == [(0, 6010, 1), (3002, 6003, 1), (0, 2006, 2), (0, 1001, 1), (3002, 0, 0),
+                    (3002, 6003, 1)]
+
+
+def test_rows_that_agree_are_kept_and_other_entities_are_not_touched(store):
+    # two sensors placing the object in the same place agree: both rows stay
+    store.write([{"id": 7004, "sensor": 3002, "x": 4.21, "y": 2.1, "place": 6010, "state": 1}])
+    assert locating(store, 7004) == [(0, 6010, 1), (3002, 6010, 1)]
+    # robots are seen by several sensors at once, each with its own pose: nothing is outdated
+    store.write([{"id": 2002, "sensor": 3001, "x": 1.0, "place": 5001, "state": 1}])
+    store.write([{"id": 2002, "sensor": 3003, "x": 1.1, "place": 5002, "state": 1}])
+    assert {r["sensor"]: r["state"] for r in store.current(2002)} == {3001: 1, 3003: 1, 0: 0}
+
+
+def test_reset_state_replaces_the_current_rows_of_the_entities_given(store):
+    from tms_db.journal import Journal
+
+    journal = Journal(store)
+    journal.write([{"kind": "run", "run_id": 1, "task_id": 8001, "state": "queued"}])
+    store.write([{"id": 7001, "place": 1001, "state": 1},
+                 {"id": 2006, "sensor": 3001, "x": 6.0, "y": 1.5, "place": 5001, "state": 1},
+                 {"id": 2006, "sensor": 3003, "x": 6.1, "y": 1.5, "place": 5001, "state": 1},
+                 {"id": 2002, "sensor": 3001, "x": 3.0, "y": 3.0, "place": 5001, "state": 1}])
+    before = len(store.history(7001))
+    got = store.reset_state(
+        [2002, 2006, 7001],
+        [{"id": 2006, "sensor": 3001, "x": 4.7, "y": 0.8, "place": 5001, "state": 1},
+         {"id": 7001, "sensor": 3002, "x": 6.7, "y": 2.56, "z": 0.57, "place": 6003,
+          "state": 1}],
+        source="/tms_sim_bridge", reason="scenario default started")
+    # 7001: seed + planning's row; 2006: seed, VICON, odometry; 2002: seed, VICON
+    assert got == {"removed": 2 + 3 + 2 - 1, "stored": 2, "epoch": 1}
+    assert [(r["sensor"], r["place"], r["state"]) for r in store.current(7001)] == [
+        (3002, 6003, 1)]
+    assert [(r["sensor"], r["x"]) for r in store.current(2006)] == [(3001, 4.7)]
+    assert store.current(2002) == []  # not in this room: no current row
+    assert store.current(1001)  # not given: untouched
+    assert store.definition(2002)["name"] == "smartpal5_1"  # the ID table is kept
+    assert len(store.history(7001)) == before + 1  # the history is kept, the reset added to it
+    runs, _, top = journal.read()
+    assert [r["run_id"] for r in runs] == [1] and top == 1  # the journal is kept
+    last = store.last_reset()
+    assert (last["epoch"], last["source"], last["reason"], last["entities"]) == (
+        1, "/tms_sim_bridge", "scenario default started", 3)
+    assert store.reset_state([], [])["epoch"] == 2
+
+
+@pytest.mark.parametrize("ids, records, needle", [
+    ([42], [], "ids[0] = 42 is not an entity id"),
+    ([True], [], "ids[0] = True"),
+    ("7001", [], "ids must be a list"),
+    ([], [{"id": 107001, "name": "x"}], "a reset stores data"),
+    ([], [{"id": 7001, "sensor": 3999}], "'sensor' = 3999 is not a defined sensor"),
+    ([7001], [{"id": 7001, "x": math.nan}], "reset record 1 (id 7001): field 'x' = nan"),
+    ([], [{"id": 7001, "colour": "red"}], "unknown field(s) colour"),
+])
+def test_a_bad_reset_is_rejected_and_changes_nothing(store, ids, records, needle):
+    store.write([{"id": 7001, "place": 1001, "state": 1}])
+    before = store.current_all()
+    with pytest.raises(DbError) as err:
+        store.reset_state(ids, [{"id": 2006, "sensor": 3001, "x": 1.0}, *records])
+    assert needle in str(err.value)
+    assert store.current_all() == before and store.last_reset() is None
+
+
 @pytest.mark.parametrize("query, needle", [
     ({}, "empty query"),
     ({"id": 42}, "42 out of range"),

@@ -2,7 +2,7 @@
 <package format="2">
   <name>tms_msg_db</name>
   <version>0.1.0</version>
-  <description>Database interfaces of ROS-TMS: Tmsdb, TmsdbStamped, TmsdbGetData.</description>
+  <description>Database interfaces of ROS-TMS: Tmsdb, TmsdbStamped, TmsdbGetData, TmsdbResetState, WorldState, the journal.</description>
   <maintainer email="tms@example.org">ROS-TMS task management team</maintainer>
   <license>BSD</license>
   <buildtool_depend>catkin</buildtool_depend>

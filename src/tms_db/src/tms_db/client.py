@@ -23,11 +23,13 @@ from tms_msg_db.srv import (
     JournalWrite,
     JournalWriteRequest,
     TmsdbGetData,
+    TmsdbResetState,
+    TmsdbResetStateRequest,
 )
 
 __all__ = ["DB_FAULT_PREFIX", "DbClient", "DbError", "DbUnavailable", "JournalClient",
-           "entry_to_dict", "entry_to_msg", "remote_error", "run_to_dict", "run_to_msg", "to_msg",
-           "to_record"]
+           "entry_to_dict", "entry_to_msg", "remote_error", "reset_state", "run_to_dict",
+           "run_to_msg", "to_msg", "to_record"]
 
 # How tms_db_manager begins the message of a fault of the database itself (not of the request).
 DB_FAULT_PREFIX = "database error: "
@@ -339,3 +341,27 @@ class JournalClient:
         """Close both persistent connections (a later call reconnects)."""
         self._write.close()
         self._read.close()
+
+
+def reset_state(ids: list[int], records: list[dict[str, Any]], source: str = "",
+                reason: str = "", service: str = "tms_db/reset_state", timeout: float = 2.0,
+                call_timeout: float = 10.0) -> Any:
+    """Replace the current state of ``ids`` (and of the records' ids) by ``records`` over
+    ``tms_db/reset_state`` (see :meth:`tms_db.store.Store.reset_state`); the response
+    (``removed``, ``stored``, ``epoch``, ``message``).
+
+    ``timeout`` bounds the wait for the service, ``call_timeout`` the call. Raises DbError if
+    the request is rejected (nothing changed), DbUnavailable if the service cannot be reached,
+    does not answer in time or reports a database fault (then the reset may or may not have
+    happened; calling again gives the same state).
+    """
+    request = TmsdbResetStateRequest(source=source, reason=reason, ids=[int(i) for i in ids],
+                                     tmsdb=[to_msg(r) for r in records])
+    channel = _Channel(service, TmsdbResetState, timeout, call_timeout)
+    try:
+        response = channel.call(request, "reset request")
+    finally:
+        channel.close()
+    if response.result != 1:
+        raise remote_error(response.message or "reset rejected (no reason given)")
+    return response

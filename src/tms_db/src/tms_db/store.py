@@ -10,9 +10,25 @@ database), see :mod:`tms_db.engine`. Three tables:
 
 The reader follows the original's conventions, see :meth:`Store.read`. The task-run journal
 (:mod:`tms_db.journal`) keeps its tables in the same database.
+
+Objects are in one place at a time (the rule of which row is authoritative when):
+
+* a current row with ``state`` 0 *locates nothing* (a sensor's "not seen by me": the
+  intelligent cabinet writes it for an object on none of its furniture); ``state`` 1 (present
+  on/with ``place``) or 2 (grasped, ``place`` = the robot) locates the object;
+* the latest write that locates an object wins: storing it marks every other sensor's current
+  row of that object that locates it elsewhere (another ``place`` or ``state``) as locating
+  nothing (``state`` 0, ``place`` 0, its last pose kept). So no two current rows ever place one
+  object in two places; the history keeps what each sensor said;
+* the current data of an entity (a plain id read, the merged rows of name/type reads, place
+  reads) is its latest row that locates it, else its latest row.
+
+:meth:`Store.reset_state` replaces the current rows of a set of entities at once (a simulator
+whose room starts over from its scenario); the ID table, the history and the journal stay.
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -70,6 +86,12 @@ HISTORY_LIMIT_MAX = 1_000_000
 CAPABILITIES_KEY, DEADLINE_KEY = "capabilities", "deadline"
 RESERVED_ETCDATA_KEYS = (CAPABILITIES_KEY, DEADLINE_KEY, "size")
 SUBTASK_MIN, SUBTASK_MAX = 9001, 9999
+OBJECT_MIN, OBJECT_MAX = 7000, 7999
+
+# The current row that speaks for an entity: one that locates it (state != 0) before one that
+# does not, then the latest (see the module doc). As an ORDER BY, and as a rank for comparisons.
+_LOCATES = "(CASE WHEN {t}state = 0 THEN 0 ELSE 1 END)"
+_PREFERRED_ORDER = f"{_LOCATES.format(t='')} DESC, seq DESC"
 
 
 def default_db_path() -> str:
@@ -461,7 +483,8 @@ class Store:
         return _to_record(row) if row else None
 
     def current(self, id: int, sensor: int = 0) -> list[dict[str, Any]]:
-        """The current data of ``id``: from ``sensor``, or from every sensor (latest first) if 0."""
+        """The current data of ``id``: from ``sensor``, or one row per sensor if 0, the rows
+        that locate the entity (state != 0) first, each group latest first."""
         self._check_id(id)
         self._check_query_sensor(sensor)
         sql, args = "SELECT * FROM current WHERE id = ?", [id]
@@ -470,7 +493,7 @@ class Store:
             args.append(sensor)
         with self._lock:
             db = self._db()
-            rows = db.execute(sql + " ORDER BY seq DESC", args).fetchall()
+            rows = db.execute(sql + f" ORDER BY {_PREFERRED_ORDER}", args).fetchall()
             defn = db.execute("SELECT * FROM definitions WHERE id = ?", (id,)).fetchone()
         return [_inherit(_to_record(r), defn) for r in rows]
 
@@ -502,15 +525,17 @@ class Store:
             return [self._merged(r) for r in rows]
 
     def by_place(self, place: int) -> list[dict[str, Any]]:
-        """The latest current data of every entity whose latest state has ``place``."""
+        """The current data of every entity whose current data (the row :meth:`current`
+        gives first) has ``place``."""
         if isinstance(place, bool) or not isinstance(place, int):
             raise DbError(f"place query {place!r}: place must be an integer id")
+        c, d = _LOCATES.format(t="c."), _LOCATES.format(t="d.")
         with self._lock:
             db = self._db()
             rows = db.execute(
-                "SELECT c.* FROM current c WHERE c.place = ? AND c.seq = "
-                "(SELECT MAX(seq) FROM current d WHERE d.id = c.id) ORDER BY c.id",
-                (place,)).fetchall()
+                "SELECT c.* FROM current c WHERE c.place = ? AND NOT EXISTS (SELECT 1 FROM "
+                f"current d WHERE d.id = c.id AND ({d} > {c} OR ({d} = {c} AND d.seq > c.seq)))"
+                " ORDER BY c.id", (place,)).fetchall()
             return [_inherit(_to_record(r), self._definition_row(r["id"])) for r in rows]
 
     def history(self, id: int, sensor: int = 0, limit: int = 100) -> list[dict[str, Any]]:
@@ -562,6 +587,75 @@ class Store:
                         rec["name"] = defn["name"]
                     self._put_data(rec)
         return len(records)
+
+    def reset_state(self, ids: Any, records: Any, source: str = "",
+                    reason: str = "") -> dict[str, Any]:
+        """Replace the current state of entities at once (a room that starts over).
+
+        In one transaction: every current row (of every sensor) of each id in ``ids`` and of
+        each record's id is deleted, then ``records`` (data, checked like :meth:`write`) are
+        stored, appended to the history too. The ID table, the history and the journal are
+        kept. One bad id or record raises DbError and nothing changes. Returns ``{"removed":
+        rows deleted, "stored": records stored, "epoch": resets of this database so far}``;
+        ``source`` and ``reason`` are kept with the epoch (:meth:`last_reset`).
+        """
+        if not isinstance(ids, list | tuple):
+            raise DbError(f"reset: ids must be a list of entity ids, got {type(ids).__name__}")
+        if not isinstance(records, list | tuple):
+            raise DbError(f"reset: expected a list of records, got {type(records).__name__}")
+        for name, value in (("source", source), ("reason", reason)):
+            if not isinstance(value, str):
+                raise DbError(f"reset: {name} must be a string, got {value!r}")
+            check_text(value, "reset", name, 256)
+        if len(ids) > MAX_BATCH or len(records) > MAX_BATCH:
+            raise DbError(f"reset: {len(ids)} ids and {len(records)} records; at most "
+                          f"{MAX_BATCH} of each")
+        wanted: set[int] = set()
+        for index, eid in enumerate(ids):
+            if isinstance(eid, bool) or not isinstance(eid, int) or not ID_MIN <= eid <= ID_MAX:
+                raise DbError(f"reset: ids[{index}] = {eid!r} is not an entity id "
+                              f"({ID_MIN}..{ID_MAX})")
+            wanted.add(eid)
+        with self.transaction() as db:
+            checked = []
+            for index, raw in enumerate(records):
+                rid = raw.get("id") if isinstance(raw, dict) else None
+                where = f"reset record {index} (id {rid})" if rid is not None \
+                    else f"reset record {index}"
+                rec = check_record(raw, where)
+                if rec["id"] > DEFINITION_OFFSET:
+                    raise DbError(f"{where}: a reset stores data; a definition (id + "
+                                  f"{DEFINITION_OFFSET}) is written with write()")
+                self._fill_type(rec, where)
+                self._check_sensor(rec, where)
+                defn = self._definition_row(rec["id"])
+                if not rec["name"] and defn is not None:
+                    rec["name"] = defn["name"]
+                checked.append(rec)
+                wanted.add(rec["id"])
+            removed = 0
+            for eid in sorted(wanted):
+                row = db.execute("SELECT COUNT(*) AS n FROM current WHERE id = ?",
+                                 (eid,)).fetchone()
+                removed += int(row["n"])
+            db.executemany("DELETE FROM current WHERE id = ?", [(eid,) for eid in sorted(wanted)])
+            for rec in checked:
+                self._put_data(rec)
+            row = db.execute("SELECT value FROM meta WHERE key = 'state_resets'").fetchone()
+            epoch = (int(row["value"]) if row is not None else 0) + 1
+            info = {"epoch": epoch, "time": now_iso(), "source": source, "reason": reason,
+                    "entities": len(wanted), "removed": removed, "stored": len(checked)}
+            for key, value in (("state_resets", str(epoch)), ("last_reset", json.dumps(info))):
+                db.execute("INSERT INTO meta (key, value) VALUES (?, ?) ON CONFLICT (key) "
+                           "DO UPDATE SET value = excluded.value", (key, value))
+        return {"removed": removed, "stored": len(checked), "epoch": epoch}
+
+    def last_reset(self) -> dict[str, Any] | None:
+        """What the latest :meth:`reset_state` did (epoch, time, source, reason, entities,
+        removed, stored), or None if this database was never reset."""
+        with self._lock:
+            row = self._db().execute("SELECT value FROM meta WHERE key = 'last_reset'").fetchone()
+        return json.loads(row["value"]) if row is not None else None
 
     # ----------------------------------------------------------------- internals
 
@@ -620,12 +714,18 @@ class Store:
         db = self._db()
         seq = db.insert_id(_INSERT_HISTORY, [rec[k] for k in FIELDS], "seq")
         db.execute(_UPSERT_CURRENT, [seq, *(rec[k] for k in FIELDS)])
+        if OBJECT_MIN <= rec["id"] <= OBJECT_MAX and rec["state"] != 0:
+            # an object is in one place: the other sensors' rows placing it elsewhere are
+            # outdated by this write (module doc)
+            db.execute(_SUPERSEDE, (rec["id"], rec["sensor"], rec["place"], rec["state"]))
 
     def _merged(self, defn: Mapping[str, Any]) -> dict[str, Any]:
-        """A definition with the state fields of its latest current row, if any."""
+        """A definition with the state fields of its current data (:meth:`current`'s first
+        row), if any."""
         rec = _to_record(defn)
-        row = self._db().execute("SELECT * FROM current WHERE id = ? ORDER BY seq DESC LIMIT 1",
-                                 (defn["id"],)).fetchone()
+        row = self._db().execute(
+            f"SELECT * FROM current WHERE id = ? ORDER BY {_PREFERRED_ORDER} LIMIT 1",
+            (defn["id"],)).fetchone()
         if row is not None:
             for k in (*STATE_FIELDS, "time", "sensor", "probability", "joint"):
                 rec[k] = row[k]
@@ -639,6 +739,8 @@ def _upsert(table: str, cols: tuple[str, ...], key: tuple[str, ...]) -> str:
             f"ON CONFLICT ({', '.join(key)}) DO UPDATE SET {updates}")
 
 
+_SUPERSEDE = ("UPDATE current SET state = 0, place = 0 WHERE id = ? AND sensor <> ? AND "
+              "state <> 0 AND (place <> ? OR state <> ?)")
 _UPSERT_DEFINITION = _upsert("definitions", FIELDS, ("id",))
 _UPSERT_CURRENT = _upsert("current", ("seq", *FIELDS), ("id", "sensor"))
 _INSERT_HISTORY = (f"INSERT INTO history ({', '.join(FIELDS)}) "
