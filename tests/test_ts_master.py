@@ -8,6 +8,7 @@ session's master but no other node.
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from types import SimpleNamespace
@@ -15,7 +16,7 @@ from types import SimpleNamespace
 import pytest
 from doubles.rp_double import RpCmdDouble
 
-from tms_ts import deadlines, journal, rpn, selection
+from tms_ts import clocks, deadlines, journal, rpn, selection
 from tms_ts.executor import Executor
 from tms_ts.master import TaskMaster
 from tms_ts.scheduler import Run, Scheduler
@@ -96,7 +97,7 @@ def test_deadline_monitor_fires_once_on_its_clock_not_the_wall_clock():
         while not fired and time.monotonic() < deadline:
             time.sleep(0.005)
         time.sleep(0.03)
-        assert fired == [(1, "move", "move exceeded its deadline of 5 s")]
+        assert fired == [(1, "move", "move exceeded its deadline of 5 s wall")]
         mon.forget(1)
         clock.t += 10.0
         time.sleep(0.03)
@@ -375,18 +376,18 @@ def rig(rospy_node):
     """A TaskMaster over a fresh rp_cmd double; stops and estimates recorded."""
     made = []
 
-    def make(costs=None, lookup=None, journal_store=None, **rp_kw):
+    def make(costs=None, lookup=None, journal_store=None, clock=time.monotonic, **rp_kw):
         name = f"/rp_master_{next(_names)}"
         rp = RpCmdDouble(name, **rp_kw)
         stops: list[tuple[int, str]] = []
         reporter = Reporter()
         ex = Executor(TimingControl(), reporter, service_name=name, wait_timeout=2.0,
-                      call_timeout=10.0, clock=time.monotonic,
+                      call_timeout=10.0, clock=clock,
                       stop_robot=lambda rid, why: stops.append((rid, why)))
         est = estimator_of(costs or {A: (3.0, 0.3), B: (1.0, 0.2)})
         tm = TaskMaster(lookup or Lookup(), ex, reporter, estimator=est,
                         stop_robot=lambda rid, why: stops.append((rid, why)),
-                        journal_store=journal_store or Journal(), clock=time.monotonic)
+                        journal_store=journal_store or Journal(), clock=clock)
         got = SimpleNamespace(tm=tm, rp=rp, stops=stops, reporter=reporter,
                               journal=tm._journal_store)
         made.append(got)
@@ -440,7 +441,7 @@ def test_a_subtask_over_its_db_deadline_aborts_the_run_and_stops_the_robot(rig):
     got = r.tm.request(req(robot=A))
     final = r.reporter.wait(got.run_id)
     assert final.state == "aborted"
-    assert final.message == "deadline: move exceeded its deadline of 0.3 s"
+    assert final.message == "deadline: move exceeded its deadline of 0.3 s wall"
     assert (A, final.message) in r.stops
     assert r.rp.commands == [9001]  # nothing after the move started
 
@@ -450,7 +451,7 @@ def test_a_request_overrides_the_subtask_deadline(rig):
     got = r.tm.request(req(robot=A, timeout_subtask_ids=[9001], timeout_seconds=[0.2]))
     final = r.reporter.wait(got.run_id)
     assert (final.state, final.message) == ("aborted",
-                                            "deadline: move exceeded its deadline of 0.2 s")
+                                            "deadline: move exceeded its deadline of 0.2 s wall")
 
 
 def test_the_whole_run_has_a_deadline(rig):
@@ -458,7 +459,7 @@ def test_the_whole_run_has_a_deadline(rig):
     got = r.tm.request(req(robot=A, run_timeout=0.4))
     final = r.reporter.wait(got.run_id)
     assert (final.state, final.message) == ("aborted",
-                                            "deadline: the run exceeded its deadline of 0.4 s")
+                                            "deadline: the run exceeded its deadline of 0.4 s wall")
     assert len(r.rp.calls) < 3 and r.stops
 
 
@@ -480,6 +481,34 @@ def test_cancel_every_run_of_a_robot(rig):
     assert other not in r.reporter.final  # the other robot goes on
     assert r.tm.cancel(0, 2999)[:2] == (False, "robot 2999 has no queued or running run")
     assert not r.tm.cancel(0, 0)[0]
+
+
+def test_a_run_s_message_and_journal_give_it_one_duration_on_each_named_clock(rig):
+    # sim time at 3x the wall clock, as in fast mode
+    sim = clocks.NamedClock(lambda: 3.0 * time.monotonic(), clocks.SIM)
+    r = rig(clock=sim, delay=0.05)
+    got = r.tm.request(req())  # the system chooses: the response weighs estimates
+    assert re.search(r"estimated \d+\.\d s sim \+ \d+\.\d s sim waiting", got.message), \
+        got.message
+    run = r.reporter.wait(got.run_id)
+    sim_s, wall_s = run.ended_at - run.started_at, run.ended_wall - run.started_wall
+    assert sim_s == pytest.approx(3.0 * wall_s, rel=0.02) and wall_s >= 0.15  # 3 x 50 ms
+    assert run.message == f"all 3 subtasks ended normally in {clocks.span(sim_s, wall_s, True)}"
+    assert re.fullmatch(r"all 3 subtasks ended normally in \d+\.\d s sim \(\d+\.\d s wall\)",
+                        run.message)
+    assert r.tm.journal.flush(5.0)
+    # the journal's started/ended (history's figure) are the same two instants
+    at = {e["state"]: (e["stamp"], e["time"]) for e in r.journal.entries
+          if e["run_id"] == got.run_id and e.get("state") in ("running", "succeeded")}
+    assert at["running"] == (run.started_at, journal.iso_of(run.started_wall))
+    assert at["succeeded"] == (run.ended_at, journal.iso_of(run.ended_wall))
+
+
+def test_a_deadline_on_sim_time_says_so(rig):
+    sim = clocks.NamedClock(time.monotonic, clocks.SIM)
+    r = rig(lookup=Lookup(dl={9001: 0.3}), blocked=True, clock=sim)
+    final = r.reporter.wait(r.tm.request(req(robot=A)).run_id)
+    assert final.message == "deadline: move exceeded its deadline of 0.3 s sim"
 
 
 def test_every_run_is_journalled_from_request_to_outcome(rig):

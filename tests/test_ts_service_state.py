@@ -297,13 +297,13 @@ def test_service_never_advertised_aborts_within_bound(ss, rospy_node):
     name = unique_name()
     state = make(ss, name, request=req(), wait_timeout=0.3)
     assert state.execute(smach.UserData()) == "aborted"
-    assert state.last_message == f"service {name} not available within 0.3 s"
+    assert state.last_message == f"service {name} not available within 0.3 s wall"
 
 
 def test_default_wait_timeout_message(ss, rospy_node):
     state = make(ss, "/rp_cmd_absent_default", request=req(), wait_timeout=0)
     assert state.execute(smach.UserData()) == "aborted"
-    assert state.last_message == "service /rp_cmd_absent_default not available within 0.0 s"
+    assert state.last_message == "service /rp_cmd_absent_default not available within 0.0 s wall"
     assert make(ss, "/rp_cmd").wait_timeout == 5.0
 
 
@@ -330,7 +330,7 @@ def test_call_exceeding_call_timeout_aborts(ss, rp):
     t.join(10)
     assert not t.is_alive()
     assert box["outcome"] == "aborted"
-    assert "0.2 s deadline" in state.last_message and rp.name in state.last_message
+    assert "0.2 s wall deadline" in state.last_message and rp.name in state.last_message
     assert len(rp.calls) == 1  # sent once, never resent
     rp.release()
     assert make(ss, rp.name, request=req()).execute(smach.UserData()) == "succeeded"

@@ -3,7 +3,8 @@ int32 robot_id
 string name
 # false: its capabilities (in the DB) do not cover every subtask, or planning found no way
 bool capable
-# estimate from robot planning for this task from the robot's current pose
+# estimate from robot planning for this task from the robot's current pose; seconds here are
+# ROS time (sim time under the simulator), the robot's own time to do the work
 float64 path_length
 float64 duration
 # seconds of work queued and running on the robot before this task could start

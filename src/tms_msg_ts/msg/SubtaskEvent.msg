@@ -14,5 +14,6 @@ float64[] arg
 # started, succeeded, aborted or preempted
 string event
 string message
-# seconds since the subtask started (0 for started)
+# wall-clock seconds since the subtask started (0 for started); its ROS-time span (sim time
+# under the simulator) is the difference of the started and the ending event's header stamps
 float64 duration

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tms_ts import rpn
+from tms_ts import clocks, rpn
 from tms_ts.rpn import Parallel, Subtask
 
 _log = logging.getLogger("tms_ts.deadlines")
@@ -162,7 +162,8 @@ class DeadlineMonitor:
                 for k, _ in due:
                     del self._watched[k]
             for (key, label), (_, seconds, what) in due:
-                reason = f"{what} exceeded its deadline of {seconds:g} s"
+                reason = (f"{what} exceeded its deadline of {seconds:g} s "
+                          f"{clocks.name_of(self._clock)}")
                 try:
                     self._on_overrun(key, label, reason)
                 except Exception:  # noqa: BLE001 - the monitor must keep watching the others

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from tms_ts import builder, emitter, introspection, rpn
+from tms_ts import builder, clocks, emitter, introspection, rpn
 from tms_ts.deadlines import DeadlineMonitor
 from tms_ts.prepare import PreparedTask
 from tms_ts.scheduler import ABORTED, PREEMPTED, RUNNING, SUCCEEDED, Run
@@ -101,6 +101,7 @@ class Executor:
         self.artifact_dir = Path(artifact_dir) if artifact_dir else None
         self.stop_robot = stop_robot
         self.introspector = introspector
+        self.clock = clock  # a tms_ts.clocks.NamedClock says whether it is sim time
         self.monitor = DeadlineMonitor(clock, self._overrun)
         self._lock = threading.Lock()
         self._live: dict[int, tuple[Run, Any, dict[str, Any], RunObserver]] = {}
@@ -144,7 +145,7 @@ class Executor:
             if task.deadlines.run > 0:
                 self.monitor.watch(run.run_id, None, task.deadlines.run, "the run")
             self._introspect("add", path, machine.sm, run)
-            started = time.monotonic()
+            started, started_wall = self.clock(), time.time()
             try:
                 outcome = machine.sm.execute()
             except Exception as exc:  # noqa: BLE001 - reported as the run's failure
@@ -155,10 +156,15 @@ class Executor:
             with self._lock:
                 self._live.pop(run.run_id, None)
             judgement = self.timing.judge(run.run_id, self.judge_timeout)
-            elapsed = time.monotonic() - started
             if outcome == SUCCEEDED and judgement.ok and not run.abort_reason:
-                return SUCCEEDED, (f"all {machine.total} subtasks ended normally "
-                                   f"in {elapsed:.3f} s")
+                # the run's end is taken here, with its message, so that the message, its final
+                # status and the journal all give it the same duration, each clock named
+                run.ended_at, run.ended_wall = self.clock(), time.time()
+                took = clocks.span(
+                    run.ended_at - (started if run.started_at is None else run.started_at),
+                    run.ended_wall - (run.started_wall or started_wall),
+                    clocks.name_of(self.clock) == clocks.SIM)
+                return SUCCEEDED, f"all {machine.total} subtasks ended normally in {took}"
             if observer.started:  # a robot may be moving: a preempted call does not stop it
                 self._stop(run, run.abort_reason or ("cancelled" if run.cancel_requested
                                                      else f"run {run.run_id} ended"))

@@ -45,6 +45,11 @@ def now_iso() -> str:
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
+def iso_of(wall: float) -> str:
+    """A wall-clock time (``time.time()``) as the journal's ISO 8601 UTC text."""
+    return datetime.fromtimestamp(wall, UTC).isoformat(timespec="microseconds")
+
+
 def request_json(request: Any, **extra: Any) -> str:
     """The request's fields as JSON text (plus ``extra``, e.g. the chosen robot)."""
     data: dict[str, Any] = {}

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from tms_ts import journal, rpn, selection
+from tms_ts import clocks, journal, rpn, selection
 from tms_ts.executor import Executor
 from tms_ts.journal import JournalWriter
 from tms_ts.prepare import PreparedTask, RequestError, field_of, prepare
@@ -70,6 +70,20 @@ class _JournalingReporter:
         self._journal_event(run, label, command, args, event, message)
 
 
+def _instant(run: Run) -> dict[str, Any]:
+    """Journal fields (``stamp``, ``time``) for the instant the scheduler took for the run's
+    start or end; {} for other changes (they are stamped when journalled)."""
+    if run.state == RUNNING:
+        ros, wall = run.started_at, run.started_wall
+    elif run.state in FINAL_STATES:
+        ros, wall = run.ended_at, run.ended_wall
+    else:
+        return {}
+    if ros is None or wall is None:
+        return {}
+    return {"stamp": float(ros), "time": journal.iso_of(wall)}
+
+
 class TaskMaster:
     """Accepts requests, runs them through the scheduler and executor, journals everything."""
 
@@ -120,8 +134,11 @@ class TaskMaster:
         text = f"run {run.run_id} accepted: task {task.task_id} {task.task_name} on robot " \
                f"{task.robot_id}"
         if task.candidates:
-            text += f" (chosen of {len(task.candidates)}: estimated {chosen.duration:.1f} s " \
-                    f"+ {chosen.waiting:.1f} s waiting, {chosen.path_length:.2f} m)"
+            clock = clocks.name_of(self.clock)  # estimates are the robot's time: ROS time
+            text += f" (chosen of {len(task.candidates)}: estimated " \
+                    f"{clocks.seconds(chosen.duration, clock)} + " \
+                    f"{clocks.seconds(chosen.waiting, clock)} waiting, " \
+                    f"{chosen.path_length:.2f} m)"
         return Accepted(1, text, run.run_id, task.robot_id, task.candidates)
 
     def _choose(self, req: Any, prepared: PreparedTask,
@@ -218,10 +235,12 @@ class TaskMaster:
     def _changed(self, run: Run) -> None:
         """Scheduler callback: queued, running or a final state."""
         self.reporter.changed(run)
-        self._journal_event(run, run.state, run.message or run.state, state=run.state)
+        at = _instant(run)  # the journal's started/ended: the status's and message's instants
+        self._journal_event(run, run.state, run.message or run.state, state=run.state, **at)
         if run.state in FINAL_STATES and self.journal is not None:
             # the run's row carries its outcome's message (events alone set only the state)
-            self.journal.add(self._entry("run", run, state=run.state, message=run.message))
+            self.journal.add(self._entry("run", run, state=run.state, message=run.message,
+                                         **at))
 
     def subtask_event(self, run: Run, label: str, command: int, args: list[float], event: str,
                       message: str) -> None:

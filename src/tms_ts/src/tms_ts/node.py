@@ -33,11 +33,11 @@ from tms_msg_ts.srv import (
     ts_state_controlRequest,
     ts_state_controlResponse,
 )
-from tms_ts import journal, rpn, service_state
+from tms_ts import clocks, journal, rpn, service_state, status_memory
 from tms_ts.executor import Executor
 from tms_ts.introspection_ros import IntrospectionPublisher
 from tms_ts.master import Accepted, TaskMaster
-from tms_ts.scheduler import FINAL_STATES, Run
+from tms_ts.scheduler import FINAL_STATES, RUNNING, Run
 from tms_ts.selection import Estimate, RobotInfo
 from tms_ts.smach_compat import route_smach_logs_to_rospy
 from tms_ts.timing import TimingControl
@@ -159,9 +159,18 @@ class OrderedPublisher:
         self._thread = threading.Thread(target=self._loop, name="tms_ts_publisher", daemon=True)
         self._thread.start()
 
-    def publish(self, pub: rospy.Publisher, cls, stamp: rospy.Time, fields: dict) -> None:
+    def publish(self, pub: rospy.Publisher, cls, stamp: rospy.Time, fields: dict,
+                after: Any = None) -> None:
+        """Queue a message; ``after(msg)``, if given, runs in this thread once it is sent."""
         with self._cond:
-            self._queue.append((pub, cls, stamp, fields))
+            self._queue.append((pub, cls, stamp, fields, after))
+            if len(self._queue) == 1:
+                self._cond.notify()
+
+    def call(self, fn: Any) -> None:
+        """Run ``fn()`` in this thread, in order with the messages queued before it."""
+        with self._cond:
+            self._queue.append((None, fn, None, None, None))
             if len(self._queue) == 1:
                 self._cond.notify()
 
@@ -178,13 +187,21 @@ class OrderedPublisher:
             with self._cond:
                 batch = list(self._queue)
                 self._queue.clear()
-            for pub, cls, stamp, fields in batch:
+            for pub, cls, stamp, fields, after in batch:
+                if pub is None:  # a call(): e.g. the statuses for a late subscriber
+                    try:
+                        cls()
+                    except Exception as exc:  # noqa: BLE001 - must not stop the publishing
+                        rospy.logwarn("tms_ts publisher: %s", exc)
+                    continue
                 msg = cls(**fields)
                 msg.header.stamp = stamp
                 try:
                     pub.publish(msg)
                 except rospy.ROSException as exc:  # shutting down: nothing left to tell
                     rospy.logdebug("publish on %s failed: %s", pub.name, exc)
+                if after is not None:
+                    after(msg)
 
     def close(self, timeout: float = 2.0) -> None:
         """Publish what is queued (bounded), then stop."""
@@ -194,15 +211,36 @@ class OrderedPublisher:
         self._thread.join(timeout)
 
 
+class LateSubscriber(rospy.SubscribeListener):
+    """Sends a subscriber that connects to ``tms_ts/task_status`` the kept statuses (every
+    queued and running run, the last ended ones) at once, to it alone."""
+
+    def __init__(self, reporter: RosReporter) -> None:
+        self.reporter = reporter
+
+    def peer_subscribe(self, topic_name: str, topic_publish: Any, peer_publish: Any) -> None:
+        # From rospy's connection thread; sent from the publisher's thread, in order with the
+        # statuses around it (a publisher's buffer is not safe to share between two threads).
+        def send() -> None:
+            for msg in self.reporter.memory.snapshot():
+                peer_publish(msg)
+
+        self.reporter.out.call(send)
+
+
 class RosReporter:
     """Publishes a run's status, subtask events and script."""
 
-    def __init__(self) -> None:
+    def __init__(self, sim_time: bool = False,
+                 keep_ended: int = status_memory.DEFAULT_KEEP_ENDED) -> None:
+        self.sim_time = sim_time  # ROS time is the simulator's: durations say "sim"
+        self.memory = status_memory.StatusMemory(keep_ended)
         # Synchronous publishers: OrderedPublisher's thread is the queue, so rospy's own
         # queue thread (and its hand-over) would only add a second hop.
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self.status_pub = rospy.Publisher("tms_ts/task_status", TaskStatus, queue_size=None)
+            self.status_pub = rospy.Publisher("tms_ts/task_status", TaskStatus, queue_size=None,
+                                              subscriber_listener=LateSubscriber(self))
             self.event_pub = rospy.Publisher("tms_ts/subtask_event", SubtaskEvent,
                                              queue_size=None)
             self.script_pub = rospy.Publisher("tms_ts/script", TaskScript, queue_size=None)
@@ -214,24 +252,33 @@ class RosReporter:
         self._lock = threading.Lock()
 
     def status(self, run: Run, state: str, active: list[str], done: int, total: int,
-               message: str) -> None:
+               message: str, at: tuple[float, float] | None = None) -> None:
+        """Publish a status; ``at`` = (ROS time, wall time) of the change, default now."""
         with self._lock:
             if state in FINAL_STATES:
                 self._progress.pop(run.run_id, None)
             else:
                 self._progress[run.run_id] = (done, total)
+        ros_now, wall_now = at if at is not None else (rospy.get_time(), time.time())
+        duration = wall_duration = 0.0
+        if run.started_at is not None and run.started_wall is not None:
+            duration = max(0.0, ros_now - run.started_at)
+            wall_duration = max(0.0, wall_now - run.started_wall)
         task = run.payload
         candidates = candidate_msgs(task.candidates) if task is not None else []
-        self.out.publish(self.status_pub, TaskStatus, rospy.Time.now(), dict(
+        self.out.publish(self.status_pub, TaskStatus, rospy.Time.from_sec(ros_now), dict(
             run_id=run.run_id, task_id=run.task_id, task_name=run.task_name,
             robot_id=run.robot_id, priority=run.priority, state=state, active=active,
-            done=done, total=total, message=message, candidates=candidates))
+            done=done, total=total, message=message, candidates=candidates,
+            duration=duration, wall_duration=wall_duration, sim_time=self.sim_time),
+            after=lambda msg: self.memory.note(msg.run_id, msg.state, msg))
 
     def changed(self, run: Run) -> None:
         """Scheduler callback: queued, running, or a final state."""
         with self._lock:
             done, total = self._progress.get(run.run_id, (0, _total_of(run)))
-        self.status(run, run.state, [], done, total, run.message or run.state)
+        self.status(run, run.state, [], done, total, run.message or run.state,
+                    at=instant_of(run))
         if run.state in FINAL_STATES:
             log = rospy.loginfo if run.state == "succeeded" else rospy.logwarn
             log("run %d (task %d on robot %d) %s: %s", run.run_id, run.task_id, run.robot_id,
@@ -260,6 +307,16 @@ class RosReporter:
             rpn=run.payload.rpn, script=text, path=path))
 
 
+def instant_of(run: Run) -> tuple[float, float] | None:
+    """(ROS time, wall time) the scheduler took for the run's start or end, if this change
+    is one: its status carries the same instant as the journal and the run's message."""
+    if run.state == RUNNING and run.started_at is not None and run.started_wall is not None:
+        return run.started_at, run.started_wall
+    if run.state in FINAL_STATES and run.ended_at is not None and run.ended_wall is not None:
+        return run.ended_at, run.ended_wall
+    return None
+
+
 def _total_of(run: Run) -> int:
     return len(rpn.leaves(run.payload.tree)) if run.payload is not None else 0
 
@@ -279,7 +336,11 @@ class TaskSchedulerNode:
                            timeout=float(rospy.get_param("~db_timeout", 2.0)))
         self.lookup = DbLookup(self.db)
         self.timing = TimingControl()
-        self.reporter = RosReporter()
+        # ROS time is sim time under the simulator: durations and deadlines then say "sim"
+        sim_time = bool(rospy.get_param("/use_sim_time", False))
+        clock = clocks.NamedClock(rospy.get_time, clocks.SIM if sim_time else clocks.WALL)
+        self.reporter = RosReporter(sim_time, int(rospy.get_param(
+            "~status_keep_ended", status_memory.DEFAULT_KEEP_ENDED)))
         artifact_dir = rospy.get_param("~artifact_dir", "") or default_artifact_dir()
         rp_timeout = float(rospy.get_param("~rp_timeout", 2.0))
         stopper = RpStopper(rospy.get_param("~stop_service", "tms_rp/stop"), rp_timeout)
@@ -299,13 +360,13 @@ class TaskSchedulerNode:
             wait_timeout=float(rospy.get_param("~service_wait_timeout", 5.0)),
             call_timeout=float(rospy.get_param("~subtask_timeout", 300.0)),
             judge_timeout=float(rospy.get_param("~judge_timeout", 5.0)),
-            artifact_dir=artifact_dir, clock=rospy.get_time, stop_robot=stopper,
+            artifact_dir=artifact_dir, clock=clock, stop_robot=stopper,
             introspector=self.introspection)
         store = None
         if rospy.get_param("~journal", True):
             store = RosJournal(float(rospy.get_param("~db_timeout", 2.0)))
         self.master = TaskMaster(self.lookup, self.executor, self.reporter, estimator=estimator,
-                                 stop_robot=stopper, journal_store=store, clock=rospy.get_time,
+                                 stop_robot=stopper, journal_store=store, clock=clock,
                                  estimate_timeout=float(rospy.get_param("~estimate_timeout",
                                                                         10.0)))
         self.scheduler = self.master.scheduler
@@ -340,7 +401,7 @@ class TaskSchedulerNode:
                     return
                 except (DbUnavailable, DbError, RuntimeError) as exc:
                     if time.monotonic() >= deadline:
-                        rospy.logerr("journal not readable within %g s (%s): runs a previous "
+                        rospy.logerr("journal not readable within %g s wall (%s): runs a previous "
                                      "scheduler left are not recovered; run ids may repeat",
                                      wait, exc)
                         return

@@ -39,7 +39,12 @@ class Run:
     seq: int = 0
     handle: Any = None           # the executing machine, for cancel
     estimate: float = 0.0        # expected duration (s of the scheduler's clock), for selection
+    # when it started and ended, on the scheduler's clock (ROS time) and the wall clock
+    # (time.time()): the one pair of instants its status, journal and reports all time it by
     started_at: float | None = None
+    started_wall: float | None = None
+    ended_at: float | None = None
+    ended_wall: float | None = None
     abort_reason: str = ""       # set when a deadline ends the run: it ends aborted with this
     done: threading.Event = field(default_factory=threading.Event, repr=False)
 
@@ -217,7 +222,7 @@ class Scheduler:
             _, _, run = heapq.heappop(self._queues[robot_id])
             self._busy[robot_id] = run
             run.state = RUNNING
-            run.started_at = self._clock()
+            run.started_at, run.started_wall = self._clock(), time.time()
         self._notify(run)
         threading.Thread(target=self._work, args=(run,), name=f"tms_ts_run_{run.run_id}",
                          daemon=True).start()
@@ -232,6 +237,8 @@ class Scheduler:
             state, message = ABORTED, f"internal error: {exc}"
         with self._lock:
             run.state, run.message = state, message
+            if run.ended_at is None:  # the executor may have taken the end with its message
+                run.ended_at, run.ended_wall = self._clock(), time.time()
             run.handle = None
             self._busy.pop(run.robot_id, None)
             prune = len(self._runs) > self.keep_ended + 100

@@ -130,7 +130,7 @@ def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
             for rid, fut in futures.items():
                 cand = candidates[rid]
                 if fut not in done:
-                    cand.message = f"no estimate within {timeout:g} s"
+                    cand.message = f"no estimate within {timeout:g} s wall"
                     continue
                 try:
                     est = fut.result()

@@ -328,7 +328,7 @@ def _is_callable_or_none(cb: object) -> bool:
 
 
 def _fmt_seconds(value: float) -> str:
-    return f"{value} s"
+    return f"{value} s wall"  # the state's own bounds are wall time (a sim may stop)
 
 
 class ServiceState(smach.State):

@@ -1,0 +1,63 @@
+"""Durations that name their clock. ROS-free.
+
+A run is timed on two clocks: ROS time (sim time under the simulator, which may run faster or
+slower than the wall clock, or stop) and the wall clock. A figure without its clock misleads: a
+fast-mode run takes 89 s of sim time in 30 s of wall time. Every duration the project prints,
+publishes or reports goes through :func:`span` or :func:`seconds`, so it says which it is.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+SIM, WALL = "sim", "wall"
+# ROS stamps below this are sim time (a simulator's clock starts near 0), above it the wall
+# clock (seconds since 1970): 1e8 s is more than three years of sim time, and 1973 as a date.
+SIM_STAMP_LIMIT = 1e8
+
+
+class NamedClock:
+    """A clock (``() -> seconds``) that knows whether it is sim time or the wall clock."""
+
+    def __init__(self, fn: Callable[[], float], name: str) -> None:
+        if name not in (SIM, WALL):
+            raise ValueError(f"clock name {name!r}: use {SIM!r} or {WALL!r}")
+        self._fn, self.clock_name = fn, name
+
+    def __call__(self) -> float:
+        return self._fn()
+
+
+def name_of(clock: object) -> str:
+    """``'sim'`` for a :class:`NamedClock` on sim time, else ``'wall'`` (plain clocks such as
+    ``time.monotonic`` are the wall clock)."""
+    return SIM if getattr(clock, "clock_name", WALL) == SIM else WALL
+
+
+def is_sim_stamp(stamp: float) -> bool:
+    """Whether a ROS stamp (s) is sim time rather than wall-clock time (see SIM_STAMP_LIMIT)."""
+    return 0.0 < stamp < SIM_STAMP_LIMIT
+
+
+def _known(value: object) -> bool:
+    return isinstance(value, int | float) and not math.isnan(value) and value >= 0
+
+
+def seconds(value: float, clock: str, digits: int | None = 1) -> str:
+    """``'89.0 s sim'`` / ``'29.9 s wall'`` (``digits`` None: as short as it goes, for bounds
+    such as ``'600 s wall'``); ``'-'`` for an unknown (NaN, negative) value."""
+    if clock not in (SIM, WALL):
+        raise ValueError(f"clock {clock!r}: use {SIM!r} or {WALL!r}")
+    if not _known(value):
+        return "-"
+    return f"{value:g} s {clock}" if digits is None else f"{value:.{digits}f} s {clock}"
+
+
+def span(ros_seconds: float, wall_seconds: float, sim: bool, digits: int = 1) -> str:
+    """A run's or subtask's duration: ``'89.0 s sim (29.9 s wall)'`` under the simulator,
+    ``'29.9 s wall'`` otherwise (ROS time is then the wall clock: one figure says it).
+    An unknown wall figure (NaN: e.g. a bag from before it was published) is left out."""
+    if not sim:
+        return seconds(wall_seconds if _known(wall_seconds) else ros_seconds, WALL, digits)
+    text = seconds(ros_seconds, SIM, digits)
+    return f"{text} ({seconds(wall_seconds, WALL, digits)})" if _known(wall_seconds) else text
