@@ -319,6 +319,7 @@ class TsSystem:
         self.bringup: subprocess.Popen | None = None
         self.rp: subprocess.Popen | None = None
         self._old_rps: list[subprocess.Popen] = []
+        self._clients: list[subprocess.Popen] = []
         self._rp_logs = 0
 
     def start(self) -> TsSystem:
@@ -373,6 +374,17 @@ class TsSystem:
         return subprocess.run(["rosrun", "tms_ur", "request", *args, *follow],
                               env=_env(self.uri), capture_output=True, text=True, timeout=90)
 
+    def request_waiting(self, *args: str) -> tuple[subprocess.Popen, Path]:
+        """``rosrun tms_ur request ARGS --wait`` left running: the process and its output."""
+        self._rp_logs += 1
+        out = self.tmp / f"request{self._rp_logs}.log"
+        with out.open("wb") as f:
+            proc = subprocess.Popen(["rosrun", "tms_ur", "request", *args, "--wait",
+                                     "--timeout", "120"], env=_env(self.uri), stdout=f,
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+        self._clients.append(proc)
+        return proc, out
+
     def journal(self, run_id: int) -> dict:
         """The journal's row of a run as the DB file holds it (read-only, beside the DB
         node); {"state": ""} if there is none."""
@@ -388,7 +400,7 @@ class TsSystem:
 
     def stop(self) -> None:
         self.stop_rp()
-        for proc in self._old_rps:
+        for proc in self._old_rps + self._clients:
             stop_process(proc)
         if self.bringup is not None:
             stop_process(self.bringup, timeout=45)
@@ -396,10 +408,17 @@ class TsSystem:
 
 def _accepted_run(out: subprocess.CompletedProcess) -> int:
     """The run id of ``rosrun tms_ur request``'s "accepted: run N" line."""
-    for line in out.stdout.splitlines():
+    run_id = _accepted_in(out.stdout)
+    if run_id is None:
+        raise AssertionError(f"request not accepted:\n{out.stdout}{out.stderr}")
+    return run_id
+
+
+def _accepted_in(text: str) -> int | None:
+    for line in text.splitlines():
         if line.startswith("accepted: run "):
             return int(line.split()[2].rstrip(":,"))
-    raise AssertionError(f"request not accepted:\n{out.stdout}{out.stderr}")
+    return None
 
 
 def _succeeded(out: subprocess.CompletedProcess) -> int:
@@ -420,7 +439,10 @@ def test_a_restarted_master_gets_the_system_back(tmp_path):
         # robot planning that takes its time: run A is in flight when the master dies, B queued
         ts.start_rp("--delay", "60")
         ts.wait_ready(1)
-        run_a = _accepted_run(ts.request(*MOVE, str(SMARTPAL), wait=False))
+        # a user waits for run A with `request --wait`: it must learn how A ended
+        client, client_log = ts.request_waiting(*MOVE, str(SMARTPAL))
+        run_a = wait_for(lambda: _accepted_in(client_log.read_text()), 60, interval=0.1,
+                         what="run A accepted")
         run_b = _accepted_run(ts.request(*MOVE, str(SMARTPAL), wait=False))
         # (the scheduler journals in batches: wait until the DB has both)
         wait_for(lambda: ts.journal(run_a)["state"] == "running" and
@@ -451,6 +473,16 @@ def test_a_restarted_master_gets_the_system_back(tmp_path):
                          60, interval=0.1, what=f"run {run_a} ended after the restart")
         outcome = time.perf_counter() - t_kill
         assert ended["state"] in ("preempted", "aborted") and ended["message"], ended
+        # the waiting client printed that end (the journal's, or the status its scheduler
+        # published as it shut down) within 10 s of it, not a timeout 120 s later
+        client.wait(60)  # a hang guard; the bound under test is the next one
+        client_s = time.perf_counter() - t_kill - outcome
+        said = client_log.read_text()
+        assert client.returncode == 1, said
+        assert (f"request: run {run_a} {ended['state']}: {ended['message']}" in said
+                or f"request: run {run_a} aborted: task scheduler shut down" in said), said
+        assert "did not finish" not in said and "Traceback" not in said, said
+        assert client_s < 10.0, f"the client said how run {run_a} ended {client_s:.1f} s late"
         wait_for(lambda: ts.journal(run_b)["state"] == "succeeded", 60, interval=0.1,
                  what=f"queued run {run_b} succeeded after the restart")
         assert _succeeded(ts.request(*MOVE, str(KXP))) > run_b
@@ -472,10 +504,17 @@ def test_the_master_the_bringup_started_is_started_again_when_it_dies(tmp_path):
     uri = f"http://127.0.0.1:{free_port()}"  # no master there: the bringup starts its own
     ts = TsSystem(uri, tmp_path)
     try:
+        # a request sent before the bringup (and its master) is up waits for them, and says so
+        client, client_log = ts.request_waiting(*MOVE, str(SMARTPAL), "--connect-timeout", "90")
+        wait_for(lambda: "for the ROS master at" in client_log.read_text(), 60, interval=0.1,
+                 what="the request waiting for the master")
+        assert client.poll() is None, client_log.read_text()
         ts.start()
         ts.start_rp()
         ts.wait_ready(1)
-        first = _succeeded(ts.request(*MOVE, str(SMARTPAL)))
+        assert client.wait(90) == 0, client_log.read_text()
+        first = _accepted_in(client_log.read_text())
+        assert f"run {first} succeeded" in client_log.read_text()
 
         old_pid = int(_master_call(uri, "getPid"))
         t_kill = time.perf_counter()

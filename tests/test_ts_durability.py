@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import subprocess
+import threading
 import time
 
 import figures
@@ -217,5 +218,114 @@ def test_a_killed_scheduler_restarts_with_its_queue_and_ends_running_runs(
         assert history("--state", "unfinished").stdout.strip() in (
             "no runs in the journal match",) or str(running) not in history(
             "--state", "unfinished").stdout
+    finally:
+        rp.release()
+
+
+class Output:
+    """A process's stdout (and stderr) as it comes, collected by a thread."""
+
+    def __init__(self, cmd: list[str]) -> None:
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, start_new_session=True)
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+    def stop(self) -> None:
+        stop_process(self.proc)
+        self._thread.join(5)
+
+
+def _accepted(text: str) -> int | None:
+    for line in text.splitlines():
+        if line.startswith("accepted: run "):
+            return int(line.split()[2].rstrip(":,"))
+    return None
+
+
+@pytest.mark.faults
+def test_a_waiting_request_learns_how_a_restarted_scheduler_ended_its_run(rospy_node, robots,
+                                                                          ts):
+    rp, _, _ = robots
+    rp.clear()
+    rp.block()
+    client = Output(["rosrun", "tms_ur", "request", "8001", "--robot", str(A), "--object",
+                     str(CHIPSTAR), "--user", str(USER), "--wait", "--timeout", "120"])
+    try:
+        wait_for(lambda: "running 0/3 [move]" in client.text, 30, what="the run running")
+        run_id = _accepted(client.text)
+        wait_for(lambda: (r := journal_run(run_id)) and r["state"] == "running", 20,
+                 interval=0.2, what=f"run {run_id} running in the journal")
+        ts.kill()  # as a Ctrl-C'd launch leaves it: no chance to end its run
+        rp.release()
+        ts.start(rospy_node)
+        back = time.monotonic()
+        client.proc.wait(60)  # a hang guard: the bound under test is the one below
+        took = time.monotonic() - back
+    finally:
+        client.stop()
+        rp.release()
+    assert client.proc.returncode == 1, client.text
+    assert f"request: run {run_id} aborted: scheduler restarted" in client.text, client.text
+    assert "the task scheduler restarted" in client.text or \
+        "the task scheduler (tms_ts_master) is gone" in client.text, client.text
+    assert "did not finish" not in client.text and "Traceback" not in client.text
+    # the done-when of issue 13: the real outcome within 10 s of the scheduler being back
+    assert took < 10.0, f"the outcome came {took:.1f} s after the scheduler was back"
+    figures.record("fault", "task scheduler killed under a waiting `request --wait`",
+                   detection_s=took, outcome="aborted", reason="scheduler restarted",
+                   next="-", journal="intact")
+
+
+def _echoed(text: str) -> dict[int, tuple[str, str]]:
+    """run_id -> (state, message) of the TaskStatus that ``rostopic echo`` printed last for it
+    (YAML documents)."""
+    import yaml
+
+    out: dict[int, tuple[str, str]] = {}
+    for doc in text.split("\n---"):
+        try:
+            msg = yaml.safe_load(doc)
+        except yaml.YAMLError:
+            continue  # the last document may still be coming
+        if isinstance(msg, dict) and "run_id" in msg and "state" in msg:
+            out[int(msg["run_id"])] = (str(msg["state"]), str(msg.get("message", "")))
+    return out
+
+
+def test_a_late_subscriber_is_sent_every_current_run_at_once(rospy_node, robots, ts, log):
+    rp, _, _ = robots
+    rp.clear()
+    ended = request(rospy_node, 8001, A, CHIPSTAR, USER).run_id
+    assert log.final(ended).state == "succeeded"
+    rp.block()
+    try:
+        running = request(rospy_node, 8001, A, CHIPSTAR, USER).run_id
+        queued = request(rospy_node, 8001, A, CHIPSTAR, USER).run_id
+        rp.wait_calls(1)
+        wait_for(lambda: "move started" in [m.message for m in log.status.get(running, [])]
+                 and log.states(queued) == ["queued"], 10, what="one run running, one queued")
+        seen = sum(len(v) for v in log.status.values())
+        # nothing changes while the move is held: whatever the echo shows was sent to it alone
+        echo = Output(["rostopic", "echo", "/tms_ts/task_status"])
+        try:
+            wait_for(lambda: {ended, running, queued} <= set(_echoed(echo.text)), 20,
+                     interval=0.1, what="rostopic echo showing the three runs")
+        finally:
+            echo.stop()
+        shown = _echoed(echo.text)
+        assert shown[ended][0] == "succeeded"
+        assert shown[running] == ("running", "move started")  # its latest status
+        assert shown[queued] == ("queued", "queued")
+        assert sum(len(v) for v in log.status.values()) == seen  # none published to all
     finally:
         rp.release()

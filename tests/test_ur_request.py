@@ -3,6 +3,7 @@ ROS-free helpers of tms_ur.cli."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 from types import SimpleNamespace
@@ -11,10 +12,12 @@ import pytest
 from doubles.db_double import FakeDb
 from doubles.ts_double import FAIL_MESSAGE, REJECT_MESSAGE, FakeScheduler
 from doubles.ur_world import WORLD
-from rosutil import free_port, stop_process, wait_for
+from rosutil import Master, free_port, stop_process, wait_for
 
 from tms_ur.cli import (
     CliError,
+    ConnectionWatch,
+    Look,
     RunTracker,
     VocabularySource,
     build_parser,
@@ -138,11 +141,106 @@ def test_run_tracker_follows_one_run():
     assert t.on_status(_status(8, "succeeded", [], 3)) is None  # someone else's run
     assert t.on_event(_event(7, "move", "started")) is None
     assert t.on_event(_event(7, "move", "aborted", "no path", 1.5)) == (
-        "  move aborted after 1.50 s: no path")
+        "  move aborted after 1.50 s wall: no path")
     assert t.outcome is None
     assert t.on_status(_status(7, "aborted", [], 0)) == "run 7: aborted 0/3"
     assert t.outcome == "aborted"
     assert t.reason == "subtask move aborted: no path"  # the status said no more
+
+
+def _stamped(event, stamp):
+    event.header = SimpleNamespace(stamp=SimpleNamespace(to_sec=lambda: stamp))
+    return event
+
+
+def test_under_sim_time_a_subtask_says_its_sim_and_wall_durations():
+    t = RunTracker(7, sim=True)
+    assert t.on_event(_stamped(_event(7, "move", "started"), 100.0)) is None
+    assert t.on_event(_stamped(_event(7, "move", "succeeded", duration=9.81), 129.5)) == (
+        "  move succeeded after 29.50 s sim (9.81 s wall)")
+    # an end whose start this client did not see: the wall figure alone, named
+    assert t.on_event(_stamped(_event(7, "grasp", "succeeded", duration=2.0), 140.0)) == (
+        "  grasp succeeded after 2.00 s wall")
+    assert t.on_status(_status(7, "succeeded", [], 3)) is not None
+    assert t.on_event(_event(7, "give", "succeeded", duration=1.0)) is None  # it ended
+    assert t.on_late_event(_event(7, "give", "succeeded", duration=1.0)) == (
+        "  give succeeded after 1.00 s wall")  # a last event that came after the end
+
+
+def test_the_journal_ends_a_run_the_topics_did_not():
+    t = RunTracker(6)
+    assert t.on_journal({"run_id": 6, "state": "running", "message": "running"}) is None
+    assert t.on_journal({"run_id": 5, "state": "aborted", "message": "x"}) is None
+    assert t.on_journal({"run_id": 6, "state": "aborted", "message": "scheduler restarted"}) == (
+        "run 6: aborted - scheduler restarted (from the journal)")
+    assert (t.outcome, t.reason) == ("aborted", "scheduler restarted")
+    assert t.on_status(_status(6, "aborted")) is None  # it had ended
+
+
+def test_history_gives_a_run_s_duration_on_both_clocks():
+    from tms_ur.history import run_details, runs_table
+
+    run = dict(run_id=6, task_id=8001, task_name="get_object", robot_id=2002, priority=0,
+               state="succeeded", message="all 3 subtasks ended normally",
+               submitted="2026-01-01T10:00:00.000000+00:00",
+               started="2026-01-01T10:00:00.500000+00:00",
+               ended="2026-01-01T10:00:30.400000+00:00", submitted_stamp=10.0,
+               started_stamp=11.0, ended_stamp=100.04,
+               request='{"candidates": [{"robot_id": 2002, "name": "smartpal5_1", '
+                       '"capable": true, "cost": 12.0, "waiting": 2.0, "duration": 10.0, '
+                       '"path_length": 3.5}]}')
+    assert "89.0 s sim (29.9 s wall)" in runs_table([run]).splitlines()[1]
+    details = run_details(run, [])
+    assert "took 89.0 s sim (29.9 s wall)" in details
+    assert "cost 12.0 s sim = 2.0 s sim waiting + 10.0 s sim, 3.50 m" in details
+    # without the simulator the ROS stamps are wall-clock times: one figure, named wall
+    wall = dict(run, submitted_stamp=1.7e9, started_stamp=1.7e9 + 0.5, ended_stamp=1.7e9 + 30.4)
+    assert "took 29.9 s wall" in run_details(wall, []) and "s sim" not in run_details(wall, [])
+    unended = runs_table([dict(run, state="running", ended_stamp=0.0, ended="")])
+    assert re.search(r"running\s+-\s+all 3", unended.splitlines()[1]), unended
+
+
+M1, M2 = (100, "run-a"), (200, "run-b")
+
+
+def test_the_watch_tells_a_scheduler_restart_and_reads_the_journal_until_heard_again():
+    w = ConnectionWatch(6, Look(M1, "rosrpc://h:1"), "http://h:11311")
+    v = w.update(Look(M1, "rosrpc://h:1"))
+    assert (v.notes, v.resubscribe, v.read_journal) == ([], False, False)
+    v = w.update(Look(M1, None))  # killed
+    assert v.notes == ["the task scheduler (tms_ts_master) is gone; waiting for it to come back "
+                       "(run 6's outcome is then read from the journal)"]
+    assert v.read_journal and not v.resubscribe
+    assert w.update(Look(M1, None)).notes == []  # said once
+    w.heard()  # a status, but the scheduler is still away: keep reading the journal
+    v = w.update(Look(M1, "rosrpc://h:2"))
+    assert v.notes == ["the task scheduler is back"] and v.read_journal
+    w.heard()
+    assert not w.update(Look(M1, "rosrpc://h:2")).read_journal
+    # a restart between two looks: another URI
+    v = w.update(Look(M1, "rosrpc://h:3"))
+    assert v.notes == ["the task scheduler restarted; reading run 6 from the journal"]
+    assert v.read_journal and not v.resubscribe
+
+
+def test_the_watch_tells_a_master_restart_and_subscribes_again():
+    w = ConnectionWatch(6, Look(M1, "rosrpc://h:1"), "http://h:11311")
+    v = w.update(Look(None, None))
+    assert v.notes == ["the ROS master at http://h:11311 does not answer; waiting for it (run 6's "
+                       "outcome is then read from the journal)"]
+    assert not v.read_journal  # nothing to read it through while the master is away
+    v = w.update(Look(M2, None))
+    assert v.notes[0] == ("the ROS master restarted (run_id run-a -> run_id run-b): subscribing "
+                          "again, and reading run 6 from the journal")
+    assert v.resubscribe and v.read_journal
+    assert w.update(Look(M2, "rosrpc://h:9")).notes == ["the task scheduler is back"]
+    # a bare master has no /run_id: its pid tells it apart
+    v = w.update(Look((300, ""), "rosrpc://h:9"))
+    assert v.resubscribe and "(run_id run-b -> pid 300)" in v.notes[0]
+    # ... and it gets one when roslaunch starts nodes on it: the same master still
+    v = w.update(Look((300, "run-c"), "rosrpc://h:9"))
+    assert (v.notes, v.resubscribe) == ([], False)
+    assert w.update(Look((300, "run-d"), "rosrpc://h:9")).resubscribe  # another launch's
 
 
 # ------------------------------------------------------- the script, through rosrun -------
@@ -187,7 +285,7 @@ def test_succeeded_run_prints_progress_and_exits_0(scheduler):
     assert [sent(r) for r in scheduler.requests] == [(8001, 2002, 7001, 1001, 0, 3)]
     run = 42
     assert in_order(proc.stdout, f"accepted: run {run}", f"run {run}: queued 0/3",
-                    f"run {run}: running 0/3 [move]", "move succeeded after 0.10 s",
+                    f"run {run}: running 0/3 [move]", "move succeeded after 0.10 s wall",
                     f"run {run}: running 1/3 [grasp]", f"run {run}: running 2/3 [give]",
                     f"run {run}: succeeded 3/3 - task complete", f"run {run} succeeded"), \
         proc.stdout
@@ -219,7 +317,7 @@ def test_rejected_request_exits_1_with_the_reason(scheduler):
 def test_wait_is_bounded_by_timeout(scheduler):
     proc = request(*PAPER_ARGS, "--wait", "--timeout", "0.5")
     assert proc.returncode == 1
-    assert "run 42 did not finish within 0.5 s (last state: running 0/3)" in proc.stderr
+    assert "run 42 did not finish within 0.5 s wall (last state: running 0/3)" in proc.stderr
     assert scheduler.cancels == []  # a timeout leaves the run alone
 
 
@@ -274,24 +372,51 @@ def test_unresolvable_text_exits_2(scheduler, fake_db):
 
 
 def test_clear_message_when_the_scheduler_is_not_up(rospy_node):
-    proc = request(*PAPER_ARGS, "--wait", "--service-timeout", "0.5")
+    proc = request(*PAPER_ARGS, "--wait", "--connect-timeout", "0.5")
     assert proc.returncode == 1
-    assert "service tms_ts_master is not available (waited 0.5 s)" in proc.stderr
+    assert "for the task scheduler to offer /tms_ts_master (--connect-timeout)" in proc.stderr
+    assert "service tms_ts_master is not available (waited 0.5 s wall)" in proc.stderr
     assert "task scheduler" in proc.stderr
 
 
 def test_clear_message_when_the_db_is_not_up(scheduler):
-    proc = request("get_object", "--robot", "kxp", "--service-timeout", "0.5")
+    proc = request("get_object", "--robot", "kxp", "--connect-timeout", "0.5")
     assert proc.returncode == 1
-    assert "database (tms_db_reader) is not available" in proc.stderr
+    assert "service tms_db_reader is not available (waited 0.5 s wall); is the database " \
+           "(rosrun tms_db tms_db_manager) running?" in proc.stderr
     assert scheduler.requests == []
 
 
 def test_clear_message_when_no_master(ros_master):
     env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{free_port()}")
-    proc = request(*PAPER_ARGS, "--service-timeout", "0.5", env=env)
+    proc = request(*PAPER_ARGS, "--connect-timeout", "0.5", env=env)
     assert proc.returncode == 1
-    assert "no ROS master at" in proc.stderr
+    assert "no ROS master at" in proc.stderr and "(waited 0.5 s wall)" in proc.stderr
+
+
+def test_a_request_sent_before_the_master_is_up_waits_for_it(ros_master, tmp_path):
+    master = Master()  # its port is chosen; it starts once the request is waiting for it
+    log = tmp_path / "request.log"
+    env = dict(os.environ, ROS_MASTER_URI=master.uri)
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(["rosrun", "tms_ur", "request", *PAPER_ARGS,
+                                 "--connect-timeout", "60"], env=env, stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for(lambda: "for the ROS master at" in log.read_text(), 30,
+                 what="the request to say it waits for the master")
+        assert proc.poll() is None  # waiting, not failed
+        master.start()
+        # the master came: now it waits for the scheduler (none on this master)
+        wait_for(lambda: "for the task scheduler" in log.read_text(), 30,
+                 what="the request to say it waits for the scheduler")
+        assert proc.poll() is None
+    finally:
+        stop_process(proc)
+        master.stop()
+    text = log.read_text()
+    assert "waiting up to" in text and "(--connect-timeout)" in text
+    assert "no ROS master" not in text and "Traceback" not in text
 
 
 @pytest.mark.parametrize("argv, message", [

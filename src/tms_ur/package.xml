@@ -10,4 +10,7 @@
   <depend>std_msgs</depend>
   <depend>tms_msg_db</depend>
   <depend>tms_msg_ts</depend>
+  <!-- tms_db.client (names, the journal), tms_db.links (bounded XML-RPC), tms_ts.clocks -->
+  <exec_depend>tms_db</exec_depend>
+  <exec_depend>tms_ts</exec_depend>
 </package>

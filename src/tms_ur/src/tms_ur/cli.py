@@ -3,14 +3,19 @@
 Ids may be given as numbers (``--robot 2002``) or as names/aliases from the database
 (``--robot smartpal5_1``, ``--robot SmartPalV``). Names are looked up through a
 :class:`NameSource` (the script backs it with the DB client; tests with a :class:`Vocabulary`).
+
+A run is followed on the scheduler's topics (:class:`RunTracker`); :class:`ConnectionWatch`
+notices when the ROS master or the scheduler restarted under the wait, and then the run's
+outcome is read from the journal as well (a restarted scheduler ends the runs it finds running).
 """
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from tms_ts.clocks import WALL, seconds, span
 from tms_ur.text import ROLE_OF_TYPE, Entity, Request, Vocabulary
 from tms_ur.text import resolve as resolve_text
 
@@ -21,6 +26,8 @@ EXIT_INTERRUPTED = 130
 
 DEFAULT_TIMEOUT = 600.0
 DEFAULT_SERVICE_TIMEOUT = 5.0
+# a bringup takes some seconds to start the master, the DB and the scheduler: wait that long
+DEFAULT_CONNECT_TIMEOUT = 60.0
 DEFAULT_USER = 1001
 
 # option -> (entity types a name may have, best first; id ranges a number must fall in)
@@ -147,9 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=_positive, default=DEFAULT_TIMEOUT,
                    help=f"with --wait, give up after this many seconds (default "
                         f"{DEFAULT_TIMEOUT:g})")
+    p.add_argument("--connect-timeout", type=_positive, default=DEFAULT_CONNECT_TIMEOUT,
+                   help=f"wall seconds to wait for the ROS master, tms_ts_master and "
+                        f"tms_db_reader to appear, e.g. while a bringup starts them (default "
+                        f"{DEFAULT_CONNECT_TIMEOUT:g})")
     p.add_argument("--service-timeout", type=_positive, default=DEFAULT_SERVICE_TIMEOUT,
-                   help=f"how long to wait for tms_ts_master and tms_db_reader (default "
-                        f"{DEFAULT_SERVICE_TIMEOUT:g} s)")
+                   help=f"wall seconds one call to tms_ts_master or tms_db_reader may take "
+                        f"(default {DEFAULT_SERVICE_TIMEOUT:g})")
     return p
 
 
@@ -224,27 +235,47 @@ def describe_status(status: Any) -> str:
     return line
 
 
-def describe_event(event: Any) -> str:
-    """One line for a ``tms_msg_ts/SubtaskEvent`` that ended a subtask."""
+def _stamp(msg: Any) -> float | None:
+    """A message's header stamp in s (None without a header: test doubles, old messages)."""
+    stamp = getattr(getattr(msg, "header", None), "stamp", None)
+    return stamp.to_sec() if stamp is not None and hasattr(stamp, "to_sec") else None
+
+
+def describe_event(event: Any, sim_seconds: float | None = None, sim: bool = False) -> str:
+    """One line for a ``tms_msg_ts/SubtaskEvent`` that ended a subtask. Its ``duration`` is
+    wall-clock time; under the simulator ``sim_seconds`` (from the events' stamps) is shown too."""
     line = f"  {event.label} {event.event}"
     if event.event != "started":
-        line += f" after {event.duration:.2f} s"
+        if sim and sim_seconds is not None:
+            line += f" after {span(sim_seconds, event.duration, True, 2)}"
+        else:
+            line += f" after {seconds(event.duration, WALL, 2)}"
     if event.message:
         line += f": {event.message}"
     return line
 
 
+def describe_journal_run(row: Mapping[str, Any]) -> str:
+    """One line for a run as the journal holds it (``tms_msg_db/JournalRun`` fields)."""
+    line = f"run {row.get('run_id')}: {row.get('state')}"
+    if row.get("message"):
+        line += f" - {row['message']}"
+    return line + " (from the journal)"
+
+
 @dataclass
 class RunTracker:
     """Follows one run: turns status messages and subtask events into lines to print, and
-    notes how the run ended."""
+    notes how the run ended. ``sim``: ROS time is sim time (durations then say both)."""
 
     run_id: int
+    sim: bool = False
     outcome: str | None = None
     reason: str = ""
     last_state: str = "unknown (no status received)"
     _last: tuple | None = None
     _last_failure: str = ""
+    _started: dict[str, float] = field(default_factory=dict)
 
     def on_status(self, status: Any) -> str | None:
         """The line to print for ``status`` if it is of this run and says something new."""
@@ -263,12 +294,128 @@ class RunTracker:
     def on_event(self, event: Any) -> str | None:
         """The line to print for a subtask event of this run (ends only; starts show up in the
         status's active list)."""
-        if event.run_id != self.run_id or self.outcome is not None or event.event == "started":
+        if event.run_id != self.run_id or self.outcome is not None:
+            return None
+        stamp = _stamp(event)
+        if event.event == "started":
+            if stamp is not None:
+                self._started[event.label] = stamp
             return None
         if event.event != "succeeded":
             self._last_failure = f"subtask {event.label} {event.event}" + (
                 f": {event.message}" if event.message else "")
-        return describe_event(event)
+        return self._describe(event, stamp)
+
+    def on_late_event(self, event: Any) -> str | None:
+        """The line for a subtask end of this run that came after its final status (events
+        travel on a topic of their own)."""
+        if event.run_id != self.run_id or event.event == "started":
+            return None
+        return self._describe(event, _stamp(event))
+
+    def _describe(self, event: Any, stamp: float | None) -> str:
+        began = self._started.pop(event.label, None)
+        sim_seconds = stamp - began if stamp is not None and began is not None else None
+        return describe_event(event, sim_seconds, self.sim)
+
+    def on_journal(self, row: Mapping[str, Any]) -> str | None:
+        """The line to print for the journal's row of this run, if it says the run ended."""
+        if int(row.get("run_id", 0)) != self.run_id or self.outcome is not None:
+            return None
+        state = str(row.get("state", ""))
+        if state not in TERMINAL:
+            return None
+        self.outcome, self.reason = state, str(row.get("message", "")) or self._last_failure
+        self.last_state = state
+        return describe_journal_run(row)
+
+
+@dataclass(frozen=True)
+class Look:
+    """What one look at the ROS graph saw: the master's identity ((pid, /run_id), None when it
+    does not answer) and the URI of the scheduler's service (None when none is registered)."""
+
+    master: tuple[int, str] | None
+    scheduler: str | None
+
+
+@dataclass
+class Verdict:
+    """What to do after a look: lines to print, whether to subscribe again (a new master does
+    not know this node's subscriptions), whether to read the run from the journal now."""
+
+    notes: list[str] = field(default_factory=list)
+    resubscribe: bool = False
+    read_journal: bool = False
+
+
+class ConnectionWatch:
+    """Notices, from one :class:`Look` after another, that the master or the scheduler went
+    away or was restarted while a run was followed.
+
+    After either, the run's outcome may never come on the topics (a restarted scheduler ends
+    the runs it finds running before this client is connected to it), so the journal is read at
+    every look until a status of the run arrives again (:meth:`heard`) or the run ends.
+    """
+
+    def __init__(self, run_id: int, first: Look, master_uri: str) -> None:
+        self.run_id, self.master_uri = run_id, master_uri
+        self.master, self.scheduler = first.master, first.scheduler
+        self.journal_mode = False
+        self._master_away = first.master is None
+        self._scheduler_away = first.scheduler is None
+
+    def heard(self) -> None:
+        """A status of the run arrived: the topics carry the run again."""
+        if not (self._master_away or self._scheduler_away):
+            self.journal_mode = False
+
+    def update(self, look: Look) -> Verdict:
+        v = Verdict()
+        if look.master is None:
+            if not self._master_away:
+                v.notes.append(f"the ROS master at {self.master_uri} does not answer; waiting "
+                               f"for it (run {self.run_id}'s outcome is then read from the "
+                               f"journal)")
+            self._master_away = self.journal_mode = True
+            return v
+        if self.master is not None and not same_master(self.master, look.master):
+            v.notes.append(f"the ROS master restarted ({_who(self.master)} -> "
+                           f"{_who(look.master)}): subscribing again, and reading run "
+                           f"{self.run_id} from the journal")
+            v.resubscribe = True
+            self.journal_mode = True
+        elif self._master_away:
+            v.notes.append(f"the ROS master at {self.master_uri} answers again")
+        self.master, self._master_away = look.master, False
+        if look.scheduler is None:
+            if not self._scheduler_away:
+                v.notes.append("the task scheduler (tms_ts_master) is gone; waiting for it to "
+                               f"come back (run {self.run_id}'s outcome is then read from the "
+                               "journal)")
+            self._scheduler_away = self.journal_mode = True
+        else:
+            if self._scheduler_away:
+                v.notes.append("the task scheduler is back")
+            elif self.scheduler is not None and look.scheduler != self.scheduler \
+                    and not v.resubscribe:
+                v.notes.append(f"the task scheduler restarted; reading run {self.run_id} from "
+                               "the journal")
+                self.journal_mode = True
+            self.scheduler, self._scheduler_away = look.scheduler, False
+        v.read_journal = self.journal_mode
+        return v
+
+
+def same_master(seen: tuple[int, str], now: tuple[int, str]) -> bool:
+    """Whether two (pid, /run_id) identities are one master: the same pid, and no two different
+    run ids (a bare ``rosmaster`` gets its /run_id when roslaunch first starts nodes on it)."""
+    return seen[0] == now[0] and (not seen[1] or not now[1] or seen[1] == now[1])
+
+
+def _who(identity: tuple[int, str]) -> str:
+    pid, run_id = identity
+    return f"run_id {run_id}" if run_id else f"pid {pid}"
 
 
 def first_line(exc: BaseException) -> str:

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import Any
 
+from tms_ts.clocks import SIM, WALL, is_sim_stamp, seconds, span
+
 STATES = ("queued", "running", "succeeded", "aborted", "preempted", "unfinished")
 DEFAULT_LIMIT = 20
 MESSAGE_WIDTH = 60
@@ -51,10 +53,27 @@ def _when(iso: str) -> str:
         return iso[:19]
 
 
+def _wall_seconds(start_iso: str, end_iso: str) -> float:
+    """Seconds between two of the journal's ISO wall times (NaN if either is missing)."""
+    try:
+        return (datetime.fromisoformat(end_iso) - datetime.fromisoformat(start_iso)) \
+            .total_seconds()
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _sim(run: dict[str, Any]) -> bool:
+    """Whether the run's ROS stamps are sim time (a simulator's clock, not the wall clock)."""
+    return is_sim_stamp(float(run.get("submitted_stamp") or run.get("started_stamp") or 0))
+
+
 def _duration(run: dict[str, Any]) -> str:
+    """The run's duration from its start to its end, on both clocks: the same instants as its
+    final status and its message (``89.0 s sim (29.9 s wall)``; ``29.9 s wall`` without sim)."""
     start, end = float(run.get("started_stamp") or 0), float(run.get("ended_stamp") or 0)
     if start and end and end >= start:
-        return f"{end - start:.1f} s"
+        wall = _wall_seconds(run.get("started", ""), run.get("ended", ""))
+        return span(end - start, wall, _sim(run))
     return "-"
 
 
@@ -64,7 +83,7 @@ def _short(text: str, width: int = MESSAGE_WIDTH) -> str:
 
 
 def runs_table(runs: Sequence[dict[str, Any]]) -> str:
-    """One line per run: id, submitted, task, robot, state, duration (ROS time), message."""
+    """One line per run: id, submitted, task, robot, state, duration (sim and wall), message."""
     if not runs:
         return "no runs in the journal match"
     rows = [("run", "submitted", "task", "robot", "state", "took", "message")]
@@ -85,7 +104,7 @@ def run_details(run: dict[str, Any], events: Sequence[dict[str, Any]]) -> str:
              f"{run.get('state')}" + (f" - {run['message']}" if run.get("message") else ""),
              f"  submitted {_when(run.get('submitted', ''))}, started "
              f"{_when(run.get('started', ''))}, ended {_when(run.get('ended', ''))}, took "
-             f"{_duration(run)} (ROS time)"]
+             f"{_duration(run)}"]
     try:
         request = json.loads(run.get("request") or "{}")
     except ValueError:
@@ -93,9 +112,12 @@ def run_details(run: dict[str, Any], events: Sequence[dict[str, Any]]) -> str:
     cands = request.get("candidates") or []
     if cands:
         lines.append("  robot selection:")
+        clock = SIM if _sim(run) else WALL  # estimates are the robot's time: ROS time
         for c in cands:
-            verdict = (f"cost {c.get('cost', 0):.1f} s = {c.get('waiting', 0):.1f} s waiting + "
-                       f"{c.get('duration', 0):.1f} s, {c.get('path_length', 0):.2f} m"
+            verdict = (f"cost {seconds(c.get('cost', 0), clock)} = "
+                       f"{seconds(c.get('waiting', 0), clock)} waiting + "
+                       f"{seconds(c.get('duration', 0), clock)}, "
+                       f"{c.get('path_length', 0):.2f} m"
                        if c.get("capable") else f"not capable: {c.get('message', '')}")
             lines.append(f"    {c.get('robot_id')} {c.get('name', '')}: {verdict}")
     lines.append("  events:")
