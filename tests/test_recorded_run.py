@@ -13,6 +13,7 @@ second.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -78,8 +79,14 @@ def recorded(rospy_node, tmp_path_factory):
 
         with track.lock:
             live_path = path_length(list(track.samples), t0, t1)
+        # history's account of the run, while the DB is up (the journal is written behind)
+        history = wait_for(lambda: (out := subprocess.run(
+            ["rosrun", "tms_ur", "history", "--run", str(resp.run_id)], capture_output=True,
+            text=True, timeout=60)).returncode == 0 and "succeeded" in out.stdout.split(
+            "\n")[0] and out.stdout, 30, interval=0.5, what="the run ended in history")
         live = {"run_id": resp.run_id, "final": final, "events": events,
-                "statuses": statuses, "duration": t1 - t0, "path_length": live_path}
+                "statuses": statuses, "duration": t1 - t0, "path_length": live_path,
+                "history": history}
     finally:
         if track:
             track.close()
@@ -179,6 +186,34 @@ def test_report_numbers_equal_the_ones_computed_during_the_run(recorded, bagrun,
     pngs = sorted(index.parent.glob("*.png"))
     assert {p.name.rsplit("_", 1)[-1] for p in pngs} >= {"map.png", "timeline.png"}
     assert all(p.stat().st_size > 2000 for p in pngs)
+
+
+def test_status_history_report_and_demo_give_the_run_one_duration_naming_its_clocks(
+        recorded, bagrun):
+    from tms_bringup.demo import Experiment, Result, summary_line
+    from tms_bringup.metrics import run_summaries
+    from tms_ts.clocks import span
+
+    live = recorded["live"]
+    final = live["final"]
+    # the status: sim time and the wall clock (fast mode, capped at 2x: a busy machine makes it
+    # slower than real time, an idle one faster), both in the message
+    assert final.sim_time and final.duration > 0 and final.wall_duration > 0
+    took = span(final.duration, final.wall_duration, True)
+    assert re.fullmatch(r"\d+\.\d s sim \(\d+\.\d s wall\)", took), took
+    assert final.message == f"all 3 subtasks ended normally in {took}"
+    assert final.duration == pytest.approx(live["duration"], abs=1e-6)  # = its status stamps
+    # history, from the journal: the same two instants
+    assert f"took {took}" in live["history"], live["history"]
+    # the report's run figure (from the bag) is the final status's
+    (summary,) = [s for s in run_summaries(bagrun.statuses, bagrun.events, bagrun.vicon,
+                                           bagrun.world) if s.run_id == live["run_id"]]
+    assert summary.duration == pytest.approx(final.duration, abs=1e-6)
+    # and the demo prints the figures of the final status it followed
+    result = Result(Experiment("t", "smartpal_fetch", 8001, 2002, "smartpal5_1", 7001, 1001),
+                    "succeeded", run_id=live["run_id"], sim_time=final.duration,
+                    wall_time=final.wall_duration, sim=final.sim_time)
+    assert f"run {live['run_id']} took {took}, driven" in summary_line(result)
 
 
 def test_replay_rebuilds_the_db_the_run_left(recorded, tmp_path):

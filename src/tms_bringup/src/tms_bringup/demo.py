@@ -2,8 +2,10 @@
 
 For each experiment: bring the whole simulated system up with the experiment's scenario (the
 Python bringup, on a master of the demo's own), ask ``tms_ts_master`` for get_object (8001) with
-the robot, the chipstar and the user, print each subtask's progress, and summarise outcome, sim
-and wall time, distance driven and where the chipstar ended up. Each experiment's bringup
+the robot, the chipstar and the user, print each subtask's progress, and summarise outcome, how
+long the run took in sim and wall time (the scheduler's figures from the run's final status, the
+same as the status message, ``rosrun tms_ur history`` and the report), distance driven and where
+the chipstar ended up. Each experiment's bringup
 records a bag into the demo's folder; at the end the report of both bags is written (HTML and PNG
 figures, tms_bringup.report) and its path printed. Exits 0 only when every experiment succeeded
 and its bag and the report were written.
@@ -20,6 +22,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from tms_ts.clocks import WALL, seconds, span
 
 
 @dataclass(frozen=True)
@@ -46,8 +50,10 @@ class Result:
     experiment: Experiment
     outcome: str = "not run"
     message: str = ""
+    # the run's duration from its final status: ROS time (sim time when sim) and wall clock
     sim_time: float = 0.0
     wall_time: float = 0.0
+    sim: bool = True
     distance: float = 0.0
     path_length: float | None = None  # from the bag: the robot's VICON track during the run
     handed_over: str = ""
@@ -77,6 +83,7 @@ class Follow:
 
         self.tracker_cls = RunTracker
         self.tracker = None
+        self.final = None  # the run's final TaskStatus: its duration on both clocks
         self.sim_now = 0.0
         self.distance = 0.0
         self._last_xy = None
@@ -94,7 +101,7 @@ class Follow:
 
     def follow(self, run_id: int) -> None:
         with self.lock:
-            self.tracker = self.tracker_cls(run_id)
+            self.tracker = self.tracker_cls(run_id, sim=True)  # the demo runs the simulator
             for kind, msg in self.pending:
                 self._feed(kind, msg)
             self.pending.clear()
@@ -103,6 +110,8 @@ class Follow:
         line = self.tracker.on_status(msg) if kind == "s" else self.tracker.on_event(msg)
         if line:
             print(f"    {line}", flush=True)
+        if kind == "s" and line and self.tracker.outcome is not None:
+            self.final = msg
         if self.tracker.outcome is not None:
             self.done.set()
 
@@ -170,12 +179,15 @@ def run_experiment(rospy, exp: Experiment, run_dir: Path, fast: bool,
         print(f"    {resp.message}", flush=True)
         follow.follow(resp.run_id)
         if not follow.done.wait(timeout):
-            result.outcome, result.message = "timed out", f"no end within {timeout:g} s"
+            result.outcome, result.message = "timed out", f"no end within {timeout:g} s wall"
             return result
         result.outcome = follow.tracker.outcome
         result.message = follow.tracker.reason
-        result.wall_time = time.monotonic() - wall0
-        result.sim_time = follow.sim_now - sim0
+        if follow.final is not None:  # the scheduler's figures, as history and the report give
+            result.sim_time, result.wall_time = follow.final.duration, follow.final.wall_duration
+            result.sim = bool(follow.final.sim_time)
+        else:  # measured here (request to end): only if the final status did not say
+            result.wall_time, result.sim_time = time.monotonic() - wall0, follow.sim_now - sim0
         result.distance = follow.distance
         result.run_id = resp.run_id
         result.handed_over = handed_over(follow.objects, exp)
@@ -210,6 +222,13 @@ def bag_path_length(bag: Path, run_id: int) -> float | None:
 
 def _metres(value: float | None) -> str:
     return "unknown" if value is None else f"{value:.2f} m"
+
+
+def summary_line(r: Result) -> str:
+    """A succeeded experiment in one line: its run's duration on both clocks, distance, object."""
+    return (f"run {r.run_id} took {span(r.sim_time, r.wall_time, r.sim)}, driven "
+            f"{_metres(r.path_length)} (VICON, from the bag; odometry {r.distance:.2f} m); "
+            f"{r.handed_over}")
 
 
 def recorded_bag(log: Path) -> str:
@@ -286,10 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r.experiment.title}: {r.outcome}"
               + (f" - {r.message}" if r.message and r.outcome != 'succeeded' else ""))
         if r.outcome == "succeeded":
-            print(f"    sim {r.sim_time:.1f} s, wall {r.wall_time:.1f} s, "
-                  f"driven {_metres(r.path_length)} (VICON, from the bag; odometry "
-                  f"{r.distance:.2f} m); "
-                  f"{r.handed_over}")
+            print(f"    {summary_line(r)}")
         print(f"    bag: {r.bag or 'none recorded'}")
     ok = bool(results) and all(r.outcome == "succeeded" for r in results)
     bags = [Path(r.bag) for r in results if r.bag and Path(r.bag).is_file()]
@@ -302,7 +318,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             index = build_report(bags, run_dir / "report")
             report_ok = True
-            print(f"demo: report {index} ({time.monotonic() - t0:.1f} s)")
+            print(f"demo: report {index} (built in "
+                  f"{seconds(time.monotonic() - t0, WALL)})")
         except (BagError, OSError) as exc:
             print(f"demo: no report: {exc}", file=sys.stderr)
     ok = ok and report_ok and len(bags) == len(results)
