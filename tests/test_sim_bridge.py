@@ -275,6 +275,33 @@ def test_render_returns_png_and_raw_image(bridge):
     assert not r.ok and "width -3" in r.message
 
 
+def test_rosrun_render_writes_a_png_file_instead_of_printing_pixels(bridge, tmp_path):
+    import subprocess
+
+    rospy, _ = bridge
+    out = subprocess.run(["rosrun", "tms_sim", "render", "--camera", "shelf", "--width", "64",
+                          "--height", "48", "-o", str(tmp_path / "frame.png")],
+                         capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    data = (tmp_path / "frame.png").read_bytes()
+    assert decode_png(data).shape == (48, 64, 3)
+    assert out.stdout.startswith("render: 64x48 from camera shelf at ") and \
+        f"-> {tmp_path / 'frame.png'} ({len(data)} bytes)" in out.stdout
+    assert len(out.stdout) < 300  # one line, not a dump of pixel values
+    # the default name is the camera's, in the working directory
+    out = subprocess.run(["rosrun", "tms_sim", "render", "--width", "32", "--height", "24"],
+                         capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 0 and (tmp_path / "overview.png").read_bytes().startswith(
+        PNG_SIGNATURE), out.stderr
+    out = subprocess.run(["rosrun", "tms_sim", "render", "--camera", "ceiling", "-o",
+                          str(tmp_path / "no.png")], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "unknown camera 'ceiling'" in out.stderr
+    assert not (tmp_path / "no.png").exists()
+    out = subprocess.run(["rosrun", "tms_sim", "render", "--width", "4"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "--width 4: give 0" in out.stderr
+
+
 def test_status_counts_vicon_and_reports_contacts(bridge):
     rospy, status = bridge
     s0 = status.wait()
