@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tms_db.store import Store
-from tms_ss.ic import object_records
+from tms_ss.ic import Cabinet, object_records
 from tms_ss.vicon import (
     DEFAULT_SUBJECTS,
     SENSOR_IC,
@@ -130,14 +130,56 @@ def obj(oid, fid, x=4.15, y=1.95, z=0.9, held="", q=(0.0, 0.0, 0.0, 1.0)):
               pose=NS(position=NS(x=x, y=y, z=z), orientation=NS(x=q[0], y=q[1], z=q[2], w=q[3])))
 
 
-def test_ic_writes_objects_on_furniture_only():
+def test_ic_says_present_on_furniture_and_absent_elsewhere():
     records, problems = object_records([
         obj(7001, 6010), obj(7002, 0, held="smartpal5_1"), obj(7003, 0, z=0.0),
         obj(7004, 6010, held="kxp"), obj(7006, 6003, x=6.8, y=3.0, z=0.5)])
     assert problems == []
+    # held (even above furniture) or on the floor: absent from the cabinet, place 0, state 0
     assert [(r["id"], r["place"], r["state"], r["sensor"]) for r in records] == [
-        (7001, 6010, 1, SENSOR_IC), (7006, 6003, 1, SENSOR_IC)]
-    assert (records[1]["x"], records[1]["y"], records[1]["z"]) == (6.8, 3.0, 0.5)
+        (7001, 6010, 1, SENSOR_IC), (7002, 0, 0, SENSOR_IC), (7003, 0, 0, SENSOR_IC),
+        (7004, 0, 0, SENSOR_IC), (7006, 6003, 1, SENSOR_IC)]
+    assert (records[4]["x"], records[4]["y"], records[4]["z"]) == (6.8, 3.0, 0.5)
+
+
+def test_ic_retracts_an_object_that_left_its_furniture_where_it_last_saw_it():
+    cabinet = Cabinet()
+    [on_table], _ = cabinet.records([obj(7001, 6003, x=6.7, y=2.56, z=0.57)])
+    assert (on_table["place"], on_table["state"]) == (6003, 1)
+    # grasped and carried: absent, at the pose where it stood, however the hand moves
+    for x in (6.6, 6.0, 5.0):
+        [gone], _ = cabinet.records([obj(7001, 0, x=x, y=2.0, z=0.9, held="kxp")])
+        assert (gone["place"], gone["state"]) == (0, 0)
+        assert (gone["x"], gone["y"], gone["z"]) == (6.7, 2.56, 0.57)
+    # back on furniture: present again, where it is now
+    [back], _ = cabinet.records([obj(7001, 6010, x=4.2, y=1.9, z=0.8)])
+    assert (back["place"], back["state"], back["x"]) == (6010, 1, 4.2)
+    # an object first seen off furniture keeps the pose it had then
+    [held], _ = cabinet.records([obj(7002, 0, x=1.0, y=1.0, z=1.0, held="person_1")])
+    [still], _ = cabinet.records([obj(7002, 0, x=2.0, y=2.0, z=1.0, held="person_1")])
+    assert (held["x"], still["x"], still["state"]) == (1.0, 1.0, 0)
+
+
+def test_the_cabinet_s_rows_never_disagree_with_a_hand_over_in_the_db(tmp_path):
+    """The records of a fetch, in the order the DB gets them: no two current rows place the
+    chipstar in two places, and the cabinet says absent once it is gone."""
+    store = Store(str(tmp_path / "db.sqlite"))
+    cabinet = Cabinet()
+
+    def placed():
+        return {(r["place"], r["state"]) for r in store.current(7001) if r["state"] != 0}
+
+    store.write(cabinet.records([obj(7001, 6003, x=6.7, y=2.56, z=0.57)])[0])
+    assert placed() == {(6003, 1)}
+    store.write(cabinet.records([obj(7001, 0, x=6.7, y=2.5, z=0.9, held="kxp")])[0])
+    store.write([{"id": 7001, "x": 6.7, "y": 2.4, "z": 0.9, "place": 2006, "state": 2}])
+    assert placed() == {(2006, 2)}
+    store.write([{"id": 7001, "x": 6.5, "y": 1.4, "z": 1.0, "place": 1001, "state": 1}])
+    store.write(cabinet.records([obj(7001, 0, x=6.5, y=1.4, z=1.0, held="person_1")])[0])
+    assert placed() == {(1001, 1)}
+    [ic] = store.current(7001, sensor=SENSOR_IC)
+    assert (ic["state"], ic["place"]) == (0, 0)
+    store.close()
 
 
 def test_ic_reports_unusable_objects_by_id():

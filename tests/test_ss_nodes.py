@@ -235,8 +235,9 @@ def test_ic_writes_objects_on_furniture_with_their_place(system):
         assert math.dist((row.x, row.y, row.z), (p.x, p.y, p.z)) < 2e-3
     chip = db.current(7001, sensor=3002)
     assert (chip.place, chip.name) == (6010, "chipstar_red")
-    # an object someone holds is not the cabinet's to write (the double has one)
+    # an object someone holds is absent from the cabinet (the double has one)
     for o in held:
-        assert db.current(o.id, sensor=3002) is None
+        row = wait_for(lambda o=o: db.current(o.id, sensor=3002), 5.0, what=f"{o.id} in the DB")
+        assert (row.place, row.state) == (0, 0)
     # the reader's plain current data (every sensor, latest first) starts with the cabinet's
     assert db.current(7001).sensor == 3002

@@ -9,6 +9,8 @@ robot: id for /<robot>/odom, default smartpal5_1 2002, kxp 2006; {} = none), ~wo
 ("world": odometry is placed in the room through the static tf world -> <robot>/odom),
 ~db_rate 10 (Hz sim), ~max_age 1.0 (s), ~min_move 0.001 (m), ~min_turn 0.001 (rad).
 tms_ss_ic parameters: ~topic ("/tms_sim/objects"), ~db_rate, ~max_age, ~min_move, ~min_turn.
+It writes every object of the feed: present on its furniture, or absent (state 0, place 0) once
+it has left every furniture (tms_ss.ic).
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from tf2_msgs.msg import TFMessage
 
 from tms_msg_db.msg import Tmsdb, TmsdbStamped
 from tms_msg_sim.msg import ObjectStates
-from tms_ss.ic import object_records
+from tms_ss.ic import Cabinet
 from tms_ss.vicon import (
     DEFAULT_ODOM_SUBJECTS,
     DEFAULT_SUBJECTS,
@@ -174,9 +176,10 @@ def run_ic() -> None:
     except ConfigError as exc:
         _fatal("tms_ss_ic", exc)
     reported: set[str] = set()
+    cabinet = Cabinet()
 
     def on_objects(msg: ObjectStates) -> None:
-        records, problems = object_records(msg.objects)
+        records, problems = cabinet.records(msg.objects)
         for p in problems:
             if p not in reported:  # once each: the same object comes 10 times a second
                 reported.add(p)
@@ -186,5 +189,6 @@ def run_ic() -> None:
     # 10 Hz of small messages: keep every one (a replayed bag, played faster, must give the
     # same writes; with a queue of 1 the object's last pose on furniture depended on timing)
     rospy.Subscriber(topic, ObjectStates, on_objects, queue_size=100)
-    rospy.loginfo("tms_ss_ic: objects on furniture from %s -> sensor 3002", topic)
+    rospy.loginfo("tms_ss_ic: objects from %s -> sensor 3002 (on furniture: present there; "
+                  "elsewhere: absent)", topic)
     rospy.spin()
