@@ -15,4 +15,8 @@
   <depend>tf2_msgs</depend>
   <depend>tms_msg_sim</depend>
   <depend>tms_msg_ts</depend>
+  <!-- the room's state into the DB at start: tms_db's client and messages, tms_ss's records -->
+  <exec_depend>tms_msg_db</exec_depend>
+  <exec_depend>tms_db</exec_depend>
+  <exec_depend>tms_ss</exec_depend>
 </package>

@@ -566,3 +566,46 @@ def stop_robots(rospy, service: str, robots: list[tuple[int, str]], reason: str,
         else:
             lines.append(f"{name} ({rid}): {box.get('error', f'no answer within {timeout:g} s')}")
     return lines
+
+
+WORLD_READY_TOPIC = "/tms_sim/world_ready"
+
+
+def reset_db_state(rospy, world: SimWorld, service: str, source: str, reason: str,
+                   stamp, wait: float = 30.0):
+    """Put the room as it is now into the DB (``service``: tms_db/reset_state; records of
+    :func:`tms_sim.db_state.world_records`), waiting up to ``wait`` wall s for the DB; the
+    tms_msg_db/WorldState to announce, or None with the reason (the DB did not answer in time
+    or rejected the reset, e.g. a sensor the DB's ID table does not define).
+
+    A respawned bridge calls it too: its room started over as well. ``stamp``: the ROS time the
+    world starts at."""
+    from tms_db.client import DbError, DbUnavailable, reset_state
+    from tms_msg_db.msg import WorldState
+    from tms_sim.db_state import world_records
+
+    try:
+        ids, records = world_records(world)
+    except ValueError as exc:
+        return None, f"the room's state is not usable: {exc}"
+    deadline = time.monotonic() + wait
+    last = ""
+    while not rospy.is_shutdown():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None, f"{service} did not take the room's state within {wait:g} s ({last})"
+        try:
+            resp = reset_state(ids, records, source=source, reason=reason, service=service,
+                               timeout=max(0.1, min(left, 5.0)))
+        except DbUnavailable as exc:  # the DB not up yet (it starts beside the bridge)
+            last = str(exc)
+            time.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+            continue
+        except DbError as exc:
+            return None, f"{service} rejected the room's state: {exc}"
+        msg = WorldState(source=source, reason=reason, epoch=resp.epoch, entities=len(ids),
+                         records=resp.stored)
+        msg.header.stamp = stamp
+        msg.header.frame_id = "world"
+        return msg, resp.message
+    return None, "shutting down"
