@@ -35,6 +35,8 @@
     <arg name="seed_file" value="$(arg seed_file)"/>
     <arg name="artifact_dir" value="$(arg artifact_dir)"/>
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
+    <!-- served once the bridge has put its room into the DB -->
+    <arg name="world_topic" value="/tms_sim/world_ready"/>
   </include>
 
   <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen"
@@ -47,6 +49,9 @@
     <param name="cmd_timeout" value="0.15"/>
     <param name="hold_param" value="$(arg hold_param)"/>
     <param name="max_rtf" value="$(arg max_rtf)"/>
+    <!-- at every start and respawn: the DB's current state of the room's entities replaced by
+         the room as it is, then announced on /tms_sim/world_ready -->
+    <param name="db_reset_service" value="/tms_db/reset_state"/>
   </node>
 
   <!-- subjects (every base) from params_file -->

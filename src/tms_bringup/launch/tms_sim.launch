@@ -26,6 +26,8 @@
     <arg name="db_url" value="$(arg db_url)"/>
     <arg name="artifact_dir" value="$(arg artifact_dir)"/>
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
+    <!-- served once the bridge has put its room into the DB -->
+    <arg name="world_topic" value="/tms_sim/world_ready"/>
   </include>
 
   <!-- every node is respawned if it dies (issue 6): a run in flight then ends with a reason, and
@@ -40,6 +42,9 @@
     <param name="cmd_timeout" value="0.1"/>
     <param name="hold_param" value="$(arg hold_param)"/>
     <param name="max_rtf" value="$(arg max_rtf)"/>
+    <!-- at every start and respawn: the DB's current state of the room's entities replaced by
+         the room as it is, then announced on /tms_sim/world_ready -->
+    <param name="db_reset_service" value="/tms_db/reset_state"/>
   </node>
   <node if="$(arg snapshots)" pkg="tms_sim" type="tms_sim_camera" name="tms_sim_camera"
         output="screen"/>

@@ -15,6 +15,10 @@
   <arg name="rp_service" default="rp_cmd"/>
   <arg name="subtask_timeout" default="300.0"/>
   <arg name="service_wait_timeout" default="5.0"/>
+  <!-- a latched topic (tms_msg_db/WorldState) the scheduler waits for before it serves: the DB
+       holds the world that is there (tms_sim.launch: the simulator's /tms_sim/world_ready);
+       empty = serve at once -->
+  <arg name="world_topic" default=""/>
 
   <node pkg="tms_db" type="tms_db_manager" name="tms_db_manager" output="screen" respawn="true"
         respawn_delay="1">
@@ -29,6 +33,7 @@
     <param name="rp_service" value="$(arg rp_service)"/>
     <param name="subtask_timeout" value="$(arg subtask_timeout)"/>
     <param name="service_wait_timeout" value="$(arg service_wait_timeout)"/>
+    <param name="world_topic" value="$(arg world_topic)"/>
   </node>
 
   <!-- plain-text requests: rostopic pub /tms_ur/request_text std_msgs/String "data: '...'" -->

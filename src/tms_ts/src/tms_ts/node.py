@@ -33,7 +33,7 @@ from tms_msg_ts.srv import (
     ts_state_controlRequest,
     ts_state_controlResponse,
 )
-from tms_ts import clocks, journal, rpn, service_state, status_memory
+from tms_ts import clocks, journal, rpn, service_state, status_memory, world_gate
 from tms_ts.executor import Executor
 from tms_ts.introspection_ros import IntrospectionPublisher
 from tms_ts.master import Accepted, TaskMaster
@@ -486,8 +486,38 @@ def widen_listen_backlog(backlog: int = socket.SOMAXCONN) -> None:
         rospy.logwarn("tms_ts_master: cannot widen the TCPROS listen backlog: %s", exc)
 
 
+def wait_for_world() -> bool:
+    """Before advertising: wait (bounded) for the world on ``~world_topic`` (tms_ts.world_gate);
+    True if it came (or no topic is set), False if the bound passed (logged as an error)."""
+    from tms_msg_db.msg import WorldState
+
+    try:
+        topic, timeout = world_gate.gate_params(rospy.get_param)
+    except ValueError as exc:
+        rospy.logerr("tms_ts_master: %s; serving without waiting for the world", exc)
+        return False
+    if not topic:
+        return True
+    rospy.loginfo("tms_ts_master: waiting up to %g s for the world to be in the DB (%s) "
+                  "before serving", timeout, topic)
+    t0 = time.monotonic()
+    try:
+        msg = rospy.wait_for_message(topic, WorldState, timeout=timeout)  # a wall-clock bound
+    except rospy.ROSInterruptException:
+        raise
+    except rospy.ROSException:
+        rospy.logerr("tms_ts_master: no world on %s within %g s: serving anyway; the DB may "
+                     "not follow the simulated room (is the simulator bridge's "
+                     "~db_reset_service set?)", topic, timeout)
+        return False
+    rospy.loginfo("tms_ts_master: %s (waited %.1f s)", world_gate.describe(msg),
+                  time.monotonic() - t0)
+    return True
+
+
 def main() -> None:
     rospy.init_node("tms_ts_master")
+    wait_for_world()  # ~world_topic: serve only once the DB holds the room
     TaskSchedulerNode()
     widen_listen_backlog()  # the services exist now, so the TCPROS server is listening
     rospy.spin()
