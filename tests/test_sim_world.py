@@ -540,3 +540,30 @@ def test_render_shows_the_brown_shelf_and_desk(world):
         world.render("ceiling")
     with pytest.raises(SimError, match="width 5000"):
         world.render("", 5000, 10)
+
+
+def test_follow_camera_frames_the_robot_and_moves_with_it():
+    """follow/<robot>: the eye stays inside the room, close enough that the robot fills a good
+    part of the frame, and the view changes when the robot drives and turns."""
+    w = SimWorld(scenario="shelf_fetch")
+    try:
+        w.step(24)
+        assert {"follow/smartpal5_1", "follow/kxp"} <= set(w.camera_names())
+        frames = []
+        for _ in range(3):
+            cam = w.follow_camera("smartpal5_1")
+            x, y, _ = w.base_pose("smartpal5_1")
+            room_w, room_d = w.world.room.size
+            assert 0 < cam.eye[0] < room_w and 0 < cam.eye[1] < room_d
+            dist = math.dist(cam.eye, (x, y, 0.65))  # to the middle of the 1.325 m robot
+            # its height takes at least a third of the vertical field of view
+            assert math.degrees(2 * math.atan(0.66 / dist)) > cam.fov / 3
+            assert math.hypot(cam.target[0] - x, cam.target[1] - y) < 0.5
+            frames.append(w.render("follow/smartpal5_1", 160, 120).astype(float))
+            drive(w, "smartpal5_1", 0.0, 0.0, 0.8, 1.0)  # a turn of 0.8 rad in place
+        # the camera turns with the robot: the room behind it moves through the frame
+        assert all(np.abs(a - b).mean() > 10 for a, b in zip(frames, frames[1:], strict=False))
+        with pytest.raises(SimError, match="unknown camera 'follow/nobody'"):
+            w.render("follow/nobody")
+    finally:
+        w.close()

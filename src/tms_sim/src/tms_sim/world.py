@@ -22,6 +22,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from tms_sim.sensors import OdometryModel, ViconModel, wrap
 from tms_sim.spec import (
+    CameraSpec,
     FurnitureSpec,
     ObjectSpec,
     Placement,
@@ -42,6 +43,13 @@ REENABLE_EVERY = 24  # steps between checks whether a released object has left i
 NEAR_MARGIN = 0.5  # extra radius of a robot's cached list of nearby static bodies [m]
 EXTENT_EVERY = 6  # steps between extent refreshes while joints move
 EXTENT_PAD = 0.05  # how far any part can swing in those steps (2 rad/s x 1 m x 6/240 s) [m]
+# "follow/<robot>": a camera over the robot's shoulder that moves with it (render). Placed in the
+# robot's frame: BACK m behind, SIDE m to one side, HEIGHT m up, looking at a point AHEAD m in
+# front of the base at TARGET_Z m; steep enough to look over the 1 m walls and most furniture.
+FOLLOW_PREFIX = "follow/"
+FOLLOW_BACK, FOLLOW_SIDE, FOLLOW_HEIGHT = 1.3, 0.9, 2.7
+FOLLOW_AHEAD, FOLLOW_TARGET_Z, FOLLOW_FOV = 0.4, 0.5, 55.0
+FOLLOW_MARGIN = 0.15  # the eye stays this far inside the room's walls [m]
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
@@ -1060,19 +1068,45 @@ class SimWorld:
     # ------------------------------------------------------------------ rendering
 
     def camera_names(self) -> list[str]:
-        """Named cameras (overview is always available)."""
-        return sorted(set(self.world.cameras) | {"overview"})
+        """Named cameras (overview is always available, and follow/<robot> for each robot)."""
+        return sorted(set(self.world.cameras) | {"overview"}
+                      | {FOLLOW_PREFIX + n for n in self.robots})
+
+    def follow_camera(self, robot: str) -> CameraSpec:
+        """The camera ``follow/<robot>``: over the robot's shoulder, where it is now, so that the
+        robot fills much of the frame and what it reaches for is in front of it. Of the two
+        shoulders, the one whose eye lies inside the room (or needs the smaller shift into it)
+        is used, the right one when both do."""
+        r = self._robot(robot)
+        c, s = math.cos(r.yaw), math.sin(r.yaw)
+        w, d = self.world.room.size
+        lo, hi_x, hi_y = FOLLOW_MARGIN, w - FOLLOW_MARGIN, d - FOLLOW_MARGIN
+        best = None
+        for side in (-FOLLOW_SIDE, FOLLOW_SIDE):  # robot frame: -y is its right
+            ex = r.x - c * FOLLOW_BACK - s * side
+            ey = r.y - s * FOLLOW_BACK + c * side
+            inside = (min(max(ex, lo), hi_x), min(max(ey, lo), hi_y))
+            shift = math.hypot(inside[0] - ex, inside[1] - ey)
+            if best is None or shift < best[0] - 1e-9:
+                best = (shift, inside)
+        eye = (*best[1], FOLLOW_HEIGHT)
+        target = (r.x + c * FOLLOW_AHEAD, r.y + s * FOLLOW_AHEAD, FOLLOW_TARGET_Z)
+        return CameraSpec(FOLLOW_PREFIX + robot, eye, target, fov=FOLLOW_FOV, width=480,
+                          height=360)
 
     def render(self, camera: str = "", width: int = 0, height: int = 0) -> np.ndarray:
         """An (H, W, 3) uint8 RGB image from a named camera (default 'overview'), rendered with
-        PyBullet's software renderer. width/height 0 = the camera's own size."""
+        PyBullet's software renderer. width/height 0 = the camera's own size.
+        ``follow/<robot>`` is :meth:`follow_camera` of that robot."""
         name = camera or "overview"
         cam = self.world.cameras.get(name)
+        if cam is None and name.startswith(FOLLOW_PREFIX) \
+                and name[len(FOLLOW_PREFIX):] in self.robots:
+            cam = self.follow_camera(name[len(FOLLOW_PREFIX):])
         if cam is None:
             if name != "overview":
                 raise SimError(f"unknown camera {name!r} (known: {', '.join(self.camera_names())})")
             w, d = self.world.room.size
-            from tms_sim.spec import CameraSpec
             cam = CameraSpec("overview", (w / 2, -0.8 * d, 1.2 * w / 1.5), (w / 2, d / 2, 0.0))
         for key, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, int) or (v != 0 and not 8 <= v <= 2048):
