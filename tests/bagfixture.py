@@ -23,6 +23,7 @@ import numpy as np
 TICK_NS = 10_000_000  # 10 ms
 SPEED = 0.25  # m/s; legs are multiples of 2.5 mm so their corners fall on ticks
 WALL_BASE = 1_700_000_000.0  # bags without the sim carry wall-clock stamps
+RTF = 5.0  # sim seconds per wall second of a bag with the sim (its SimStatus says so too)
 
 # the default room as tms_sim describes it (/tms_sim/world), trimmed to a few pieces
 WORLD: dict[str, Any] = {
@@ -109,6 +110,10 @@ class ExpectedRun:
     subtasks: list[ExpectedSubtask]
     script: str
     rpn: str
+    # the final status's wall figure (None: unfinished); where the object was right after
+    wall_duration: float | None = None
+    object_holder: str = ""
+    object_furniture: int = 0
 
     @property
     def duration(self) -> float:
@@ -294,6 +299,8 @@ def write_run_bag(path: str | Path, *, runs: Iterable[str | dict[str, Any]] = (
     # --- the task runs -------------------------------------------------------------------
     tick = 100
     expected_runs: list[ExpectedRun] = []
+    holders: list[tuple[int, str]] = []  # (from tick, body holding the chipstar)
+    run_end_ticks: list[int | None] = []
     event_ticks: list[int] = []
     n_status = n_event = n_rp = 0
     for run_id, run in enumerate((_normalise(r) for r in runs), start=1):
@@ -301,21 +308,27 @@ def write_run_bag(path: str | Path, *, runs: Iterable[str | dict[str, Any]] = (
         status = dict(run_id=run_id, task_id=run["task_id"], task_name=run["task_name"],
                       robot_id=robot_id, priority=0)
         total = len(run["subtasks"])
+        queued = tick
+        start = queued + 10
 
         def put_status(t: int, state: str, active: list[str], done: int, message: str,
-                       status=status, total=total) -> None:
+                       status=status, total=total, start=start) -> None:
+            timing = {}
+            if "wall_duration" in m["TaskStatus"].__slots__ and state != "queued":
+                # the scheduler's figures: ROS time since running, the wall clock RTF x slower
+                ros = (t - start) / 100
+                timing = dict(duration=ros, wall_duration=ros / RTF if with_sim else ros,
+                              sim_time=with_sim)
             w.add("/tms_ts/task_status", header(m["TaskStatus"](
                 state=state, active=active, done=done, total=total, message=message,
-                **status), t), ns(t), "/tms_ts_master")
+                **status, **timing), t), ns(t), "/tms_ts_master")
 
-        queued = tick
         req = m["TsRequestEvent"](rostime=0, task_id=run["task_id"], robot_id=robot_id,
                                   object_id=7001, user_id=1001, place_id=0, priority=0,
                                   result=1, message=f"run {run_id} queued", run_id=run_id,
                                   chosen_robot_id=robot_id, wall_duration=0.004)
         w.add("/tms_ts/request_event", header(req, queued), ns(queued), "/tms_ts_master")
         put_status(queued, "queued", [], 0, "queued")
-        start = queued + 10
         put_status(start, "running", [], 0, "running")
         script = (f"# run {run_id}: task {run['task_id']} rpn {run['rpn']!r}  (a < b & c)\n"
                   "import smach\nsm = smach.StateMachine(outcomes=['succeeded', 'aborted'])\n"
@@ -389,7 +402,15 @@ def write_run_bag(path: str | Path, *, runs: Iterable[str | dict[str, Any]] = (
             path_length=path_length, script=script, rpn=run["rpn"],
             subtasks=[ExpectedSubtask(label, sid, sec(a), sec(b) if b is not None else math.nan,
                                       outc, msg, row)
-                      for label, sid, a, b, outc, msg, row in spans]))
+                      for label, sid, a, b, outc, msg, row in spans],
+            wall_duration=None if end_tick is None else
+            (end_tick - start) / 100 / (RTF if with_sim else 1.0)))
+        # who holds the chipstar from when: the robot from a grasp's end, the person from a
+        # give's end (the simulator's /tms_sim/objects)
+        for label, _, _, b, outc, _, _ in spans:
+            if outc == "succeeded" and label in ("grasp", "give"):
+                holders.append((b, robot if label == "grasp" else "person_1"))
+        run_end_ticks.append(end_tick)
         tick = (end_tick if end_tick is not None else group_start + 100) + 80
     last = tick + round(tail * 100)
     n_status = w.counts.get("/tms_ts/task_status", 0)
@@ -477,9 +498,12 @@ def write_run_bag(path: str | Path, *, runs: Iterable[str | dict[str, Any]] = (
                     w.add(f"/{name}/joint_states", js, ns(t), "/tms_sim_bridge")
                 w.add("/tf", tf, ns(t), "/tms_sim_bridge")
             if t % 10 == 0:
-                x, y, _ = tracks["wagon"].at(t)
-                obj = m["ObjectState"](id=7001, name="chipstar_red", furniture_id=6003)
-                obj.pose.position.x, obj.pose.position.y = 6.8, 3.0
+                holder = next((h for since, h in reversed(holders) if since <= t), "")
+                obj = m["ObjectState"](id=7001, name="chipstar_red",
+                                       furniture_id=0 if holder else 6003, held_by=holder)
+                obj.pose.position.x, obj.pose.position.y = tracks[holder].at(t)[:2] \
+                    if holder else (6.8, 3.0)
+                obj.pose.position.z = 1.0 if holder else 0.5
                 w.add("/tms_sim/objects", header(m["ObjectStates"](objects=[obj]), t, "world"),
                       ns(t), "/tms_sim_bridge")
                 for name in starts:
@@ -500,6 +524,11 @@ def write_run_bag(path: str | Path, *, runs: Iterable[str | dict[str, Any]] = (
             w.add("/tms_sim/snapshot/compressed", img, ns(t), "/tms_sim_camera",
                   delay_ns=40_000_000)
             snapshot_stamps.append(sec(t))
+    for r, run_end in zip(expected_runs, run_end_ticks, strict=True):
+        at = math.ceil(run_end / 10) * 10 if run_end is not None else None
+        if with_sim and at is not None:
+            r.object_holder = next((h for since, h in reversed(holders) if since <= at), "")
+            r.object_furniture = 0 if r.object_holder else 6003
     first = min(item[0] for item in w.items)
     final_ns = max(item[0] for item in w.items)
     counts = dict(w.counts)

@@ -193,6 +193,53 @@ def test_run_summaries_match_the_known_runs(main_bag, main_run):
     assert unfinished.end == pytest.approx(main_run.end)
 
 
+def test_run_summaries_carry_the_scheduler_s_figures_and_where_the_object_ended(main_bag,
+                                                                              main_run):
+    from tms_bringup.report import summary_rows
+
+    runs = summary_rows(main_run)
+    for got, want in zip(runs, main_bag.runs, strict=True):
+        assert got.sim_time and got.sim_duration == pytest.approx(want.duration, abs=1e-9)
+        if want.wall_duration is None:  # unfinished: no final status, no wall figure
+            assert got.wall_duration is None and got.real_time_factor is None
+        else:
+            assert got.wall_duration == pytest.approx(want.wall_duration, abs=1e-9)
+            assert got.real_time_factor == pytest.approx(5.0)
+            assert f"held by {want.object_holder}" in got.object_end
+        assert got.object_id == 7001 and got.object_end.startswith("chipstar_red ")
+    fetch = runs[0]
+    assert fetch.object_end == "chipstar_red held by person_1 at (6.50, 1.50, 1.00) m"
+    # every subtask's wall figure is its ending event's
+    assert [s.wall_duration for s in fetch.subtasks] == pytest.approx([3.5, 2.0, 6.0])
+
+
+def test_object_end_falls_back_to_the_db_and_names_places():
+    from tms_bringup.bagdata import DbWrite, ObjectState
+    from tms_bringup.metrics import describe_object, object_end
+
+    on_table = ObjectState(7001, "chipstar_red", 6.8, 3.0, 0.5, 6003, "")
+    assert describe_object(on_table, {"furniture": [{"id": 6003, "name": "small_table"}]}) == (
+        "chipstar_red on small_table (6003) at (6.80, 3.00, 0.50) m")
+    floor = on_table._replace(furniture_id=0, z=0.03)
+    assert "on the floor" in describe_object(floor)
+    # the first states at or after the end; the last ones if the recording stopped before
+    objects = [(1.0, {7001: on_table}), (2.0, {7001: floor})]
+    assert object_end(7001, 1.5, objects).endswith("on the floor at (6.80, 3.00, 0.03) m")
+    assert "on 6003" in object_end(7001, 0.5, objects)
+    assert "on the floor" in object_end(7001, 9.0, objects)
+    # no simulator: the DB's last write of the object, up to a second after the end
+    writes = [DbWrite(2.0, "/tms_ss_ic", [{"id": 7001, "name": "chipstar_red", "state": 1,
+                                           "place": 6003}]),
+              DbWrite(4.5, "/tms_rp", [{"id": 7001, "name": "chipstar_red", "state": 2,
+                                        "place": 2002}]),
+              DbWrite(9.0, "/tms_rp", [{"id": 7001, "state": 1, "place": 1001}])]
+    assert object_end(7001, 4.0, [], writes, WORLD) == (
+        "chipstar_red: grasped, place smartpal5_1 (2002) (DB)")
+    assert object_end(7001, 2.0, [], writes) == "chipstar_red: present, place 6003 (DB)"
+    assert object_end(7001, 0.5, [], writes) == ""  # nothing written yet
+    assert object_end(0, 4.0, objects, writes) == ""  # the run names no object
+
+
 def test_run_summaries_without_world_or_final_status():
     from tms_bringup.bagdata import Status, SubtaskEvent
 
@@ -205,6 +252,7 @@ def test_run_summaries_without_world_or_final_status():
               ev(6.0, "grasp", "aborted", 0.5, "no object")]
     [run] = run_summaries(statuses, events, {}, None)
     assert run.robot == "" and run.path_length is None
+    assert run.wall_duration is None and run.object_end == ""
     assert run.outcome == "unfinished" and run.start == 1.0 and run.end == 6.0
     assert [(s.label, s.start, s.end, s.outcome) for s in run.subtasks] == [
         ("move", 2.0, 5.0, "succeeded"), ("grasp", 5.5, 6.0, "aborted")]
@@ -248,14 +296,75 @@ def test_report_html_is_self_contained(main_report):
 def test_report_html_numbers_outcomes_and_captions(main_bag, main_report):
     _, page = main_report
     for run in main_bag.runs:
-        assert f"<td>{fmt_seconds(run.duration)}</td>" in page
+        assert f"<td>{fmt_seconds(run.duration, 'sim')}" in page
         assert f"<td>{fmt_metres(run.path_length)}</td>" in page
         assert f">{run.outcome}</span>" in page
-    assert "<td>11.55 s</td>" in page and "<td>2.15 m</td>" in page  # the fetch
+    # the fetch: the scheduler's sim and wall figures, both named
+    assert "<td>11.55 s sim, 2.31 s wall (5.00x real time)</td>" in page
+    assert "<td>2.15 m</td>" in page
     assert "<td>2.04 m</td>" in page
     assert "(b) move succeeded, grasp started — t = 4.6 s" in page
     assert "(b) move succeeded, random_move started, sensing started — t = 20.1 s" in page
     assert "smach.StateMachine.add(&#x27;move&#x27;" in page
+
+
+def _cells(row: str) -> list[str]:
+    return [re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<td[^>]*>(.*?)</td>", row)]
+
+
+def test_summary_table_of_every_run_comes_first(main_bag, main_report):
+    _, page = main_report
+    start = page.index('<table class="summary"')
+    assert start < page.index('<h2 id="bag1"') and start < page.index("<img")
+    table = page[start:page.index("</table>", start)]
+    header = re.findall(r"<th>(.*?)</th>", table)
+    assert header == ["run", "task", "robot", "outcome", "sim s", "wall s", "real-time factor",
+                      "path m", "where the object ended"]
+    rows = [_cells(r) for r in re.findall(r"<tr><td.*?</tr>", table)]
+    assert len(rows) == len(main_bag.runs)
+    for cells, want in zip(rows, main_bag.runs, strict=True):
+        wall = "—" if want.wall_duration is None else f"{want.wall_duration:.2f}"
+        rtf = "—" if want.wall_duration is None else "5.00"
+        assert cells[:8] == [str(want.run_id), f"{want.task_id} {html_text(want.task_name)}",
+                             want.robot, want.outcome, f"{want.duration:.2f}", wall, rtf,
+                             f"{want.path_length:.2f}"]
+        if want.object_holder:
+            assert f"chipstar_red held by {want.object_holder} at (" in cells[8]
+    assert rows[0][4:7] == ["11.55", "2.31", "5.00"]  # the fetch
+    assert re.search(r'<a href="#bag1-run1">1</a>', table) and 'id="bag1-run1"' in page
+
+
+def html_text(text: str) -> str:
+    import html
+    return html.escape(text, quote=True)
+
+
+def test_emitted_scripts_are_collapsed(main_bag, main_report):
+    _, page = main_report
+    for run in main_bag.runs:
+        lines = run.script.count("\n")
+        block = re.search(rf'<details id="bag1-run{run.run_id}-script"><summary>emitted SMACH '
+                          rf"script, {lines} lines \(written to [^)]*\)</summary><pre>(.*?)"
+                          r"</pre></details>", page, re.S)
+        assert block is not None, f"run {run.run_id}: no collapsed script"
+        assert html_text(run.script) == block.group(1)
+    assert page.count("<pre>") == len(main_bag.runs)  # every script inside its <details>
+    assert page.count("</summary><pre>") == len(main_bag.runs)
+
+
+def test_frames_follow_the_run_s_robot_where_the_bag_has_such_frames(main_run):
+    """Frames of several cameras at one stamp: the one following the run's robot is shown,
+    never one following another robot; where there is none, the fixed camera's."""
+    import dataclasses
+
+    from tms_bringup.report import run_frames
+    fetch = run_summaries(main_run.statuses, main_run.events, main_run.vicon, main_run.world)[0]
+    shots = list(main_run.snapshots)
+    extra = [s._replace(frame_id="follow/smartpal5_1", data=b"mine") for s in shots[:3]]
+    extra += [s._replace(frame_id="follow/kxp", data=b"other") for s in shots]
+    frames = run_frames(dataclasses.replace(main_run, snapshots=shots + extra), fetch)
+    assert [f.snapshot.frame_id for f in frames] == ["follow/smartpal5_1"] * 3 + ["overview"]
+    assert all(f.snapshot.data != b"other" for f in frames)
 
 
 def test_report_html_escapes_bag_text(main_report):
@@ -278,12 +387,13 @@ def test_report_of_a_bag_without_the_sim(nosim_bag, tmp_path):
     assert pngs == ["ts_only_timeline.png"] and _is_png(index.parent / pngs[0])
     assert "no map" in page
     for want in nosim_bag.runs:
-        assert f"<td>{fmt_seconds(want.duration)}</td>" in page
+        assert f"<td>{fmt_seconds(want.duration, 'wall')}</td>" in page
         assert f">{want.outcome}</span>" in page
     assert "<td>—</td>" in page  # no VICON: no path length
+    assert " s sim" not in page  # no simulator: every duration is the wall clock's
     assert "time since the bag started" in page
     # times are shown from the bag start (a /rosout line at its first instant)
-    assert "<td>1.10 s – 12.65 s</td>" in page
+    assert "<td>1.10 s – 12.65 s wall</td>" in page
 
 
 def test_several_bags_make_one_page(main_bag, nosim_bag, tmp_path):
@@ -401,8 +511,8 @@ def test_frames_join_snapshots_on_the_exact_event_stamp(main_run):
     shots.append(second._replace(stamp=second.stamp + 0.02))
     frames = run_frames(dataclasses.replace(main_run, snapshots=shots), fetch)
     assert [f.caption for f in frames] == [
-        "(a) move started — t = 1.1 s", "(b) grasp succeeded, give started — t = 6.6 s",
-        "(c) give succeeded — t = 12.6 s"]
+        "(a) move started — t = 1.1 s sim", "(b) grasp succeeded, give started — t = 6.6 s sim",
+        "(c) give succeeded — t = 12.6 s sim"]
     assert len(run_frames(main_run, fetch)) == 4
 
 

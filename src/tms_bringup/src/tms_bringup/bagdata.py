@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 __all__ = [
-    "BagError", "BagRun", "DbWrite", "RequestEvent", "RpEvent", "SimStatus", "Snapshot",
-    "Salvage", "Script", "Status", "SubtaskEvent", "check_bag", "read_bag", "repaired_name",
-    "salvage",
+    "BagError", "BagRun", "DbWrite", "ObjectState", "RequestEvent", "RpEvent", "SimStatus",
+    "Snapshot", "Salvage", "Script", "Status", "SubtaskEvent", "check_bag", "read_bag",
+    "repaired_name", "salvage",
 ]
 
 Pose2D = tuple[float, float, float, float]  # (t s, x m, y m, yaw rad)
@@ -58,6 +58,11 @@ class Status:
     done: int
     total: int
     message: str
+    # how long the run has run (from its 'running' status): ROS time (sim time when sim_time)
+    # and wall clock; NaN / None in a bag from before the scheduler published them
+    duration: float = math.nan
+    wall_duration: float = math.nan
+    sim_time: bool | None = None
 
 
 @dataclass
@@ -147,6 +152,19 @@ class Snapshot(NamedTuple):
     frame_id: str
 
 
+class ObjectState(NamedTuple):
+    """One object of a /tms_sim/objects message: world position (m), the furniture it stands on
+    (0: none), the body holding it ('' : none)."""
+
+    id: int
+    name: str
+    x: float
+    y: float
+    z: float
+    furniture_id: int
+    held_by: str
+
+
 class DbWrite(NamedTuple):
     """One tms_msg_db/TmsdbStamped: who wrote it (the publisher's callerid) and its records."""
 
@@ -176,6 +194,8 @@ class BagRun:
     rp_events: list[RpEvent] = field(default_factory=list)
     sim_status: SimStatus | None = None
     db_writes: list[DbWrite] = field(default_factory=list)
+    # /tms_sim/objects: (stamp, object id -> state), in stamp order
+    objects: list[tuple[float, dict[int, ObjectState]]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -791,7 +811,10 @@ def _status(msg: Any, t: float) -> Status:
                   robot_id=int(_get(msg, "robot_id", 0)), priority=int(_get(msg, "priority", 0)),
                   state=str(_get(msg, "state", "")), active=list(_get(msg, "active", [])),
                   done=int(_get(msg, "done", 0)), total=int(_get(msg, "total", 0)),
-                  message=str(_get(msg, "message", "")))
+                  message=str(_get(msg, "message", "")),
+                  duration=float(_get(msg, "duration", math.nan)),
+                  wall_duration=float(_get(msg, "wall_duration", math.nan)),
+                  sim_time=bool(msg.sim_time) if hasattr(msg, "sim_time") else None)
 
 
 def _event(msg: Any, t: float) -> SubtaskEvent:
@@ -1056,6 +1079,14 @@ def _handlers(run: BagRun, extra: _Extra) -> dict[str, tuple[str, Any, str | Non
     def sim_status(c, msg, t, raw):
         run.sim_status = _sim_status(msg, t)
 
+    def objects(c, msg, t, raw):
+        seen = {}
+        for o in msg.objects:
+            p = o.pose.position
+            seen[int(o.id)] = ObjectState(int(o.id), str(o.name), float(p.x), float(p.y),
+                                          float(p.z), int(o.furniture_id), str(o.held_by))
+        run.objects.append((_stamp(msg, t), seen))
+
     def snapshot(c, msg, t, raw):
         data = msg.data.tobytes() if hasattr(msg.data, "tobytes") else bytes(msg.data)
         run.snapshots.append(Snapshot(_stamp(msg, t), str(msg.format), data,
@@ -1079,6 +1110,7 @@ def _handlers(run: BagRun, extra: _Extra) -> dict[str, tuple[str, Any, str | Non
         "odom": ("nav_msgs/Odometry", odom, _MD5_ODOMETRY),
         "/tf_static": ("tf2_msgs/TFMessage", tf_static, None),
         "/tms_sim/status": ("tms_msg_sim/SimStatus", sim_status, None),
+        "/tms_sim/objects": ("tms_msg_sim/ObjectStates", objects, None),
         "/tms_sim/snapshot/compressed": ("sensor_msgs/CompressedImage", snapshot, None),
         "/tms_ts/task_status": ("tms_msg_ts/TaskStatus", appender(run.statuses, _status), None),
         "/tms_ts/subtask_event": ("tms_msg_ts/SubtaskEvent", appender(run.events, _event), None),
@@ -1125,3 +1157,4 @@ def _sort(run: BagRun) -> None:
     for items in (run.statuses, run.events, run.snapshots, run.request_events, run.rp_events,
                   run.db_writes):
         items.sort(key=lambda item: item.stamp)
+    run.objects.sort(key=lambda item: item[0])

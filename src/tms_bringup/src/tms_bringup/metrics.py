@@ -2,7 +2,13 @@
 
 Inputs are the plain records of :mod:`tms_bringup.bagdata` (anything with the same attribute
 names will do): task statuses, subtask events, VICON tracks ``[(t, x, y, yaw), ...]`` per
-subject, and the /tms_sim/world dict.
+subject, the /tms_sim/world dict, and optionally the requests, the simulator's object states and
+the DB writes (where a run's object ended).
+
+Durations name their clock. A run's figures are the scheduler's own, from its final task
+status: ``duration`` in ROS time (sim time under the simulator) and ``wall_duration``, the same
+figures ``rosrun tms_ur history`` and the status message give. A bag from before the status
+carried them gives the ROS-time span of the status stamps and no wall figure.
 """
 from __future__ import annotations
 
@@ -13,11 +19,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["FINAL_STATES", "UNFINISHED", "RunSummary", "SubtaskSpan", "assign_rows",
-           "path_length", "robot_names", "run_summaries"]
+           "describe_object", "object_end", "path_length", "robot_names", "run_summaries"]
 
 FINAL_STATES = ("succeeded", "aborted", "preempted")
 UNFINISHED = "unfinished"
 _EPS = 1e-9  # s; a subtask starting the instant another ends may share its row
+# ROS stamps below this are sim time (the simulator's clock starts near 0), above it the wall
+# clock: 1e8 s is three years of sim time and 1973 as a date
+SIM_STAMP_LIMIT = 1e8
+_DB_LAG = 1.0  # s after a run's end in which a DB write still tells where its object ended
 
 
 def path_length(track: Sequence[tuple[float, ...]], t0: float, t1: float) -> float:
@@ -50,17 +60,22 @@ class SubtaskSpan:
     outcome: str
     message: str = ""
     row: int = 0
+    wall_duration: float | None = None  # wall-clock s, from the ending event (None: unknown)
 
     @property
     def duration(self) -> float:
+        """ROS-time seconds (sim time under the simulator) from start to end."""
         return self.end - self.start
 
 
 @dataclass
 class RunSummary:
-    """A task run: who, what, how it ended, how long, how far the robot went.
+    """A task run: who, what, how it ended, how long, how far the robot went, where its object
+    ended.
 
-    ``path_length`` is None when the bag has no VICON track of the robot."""
+    ``duration`` is ROS time (sim time when ``sim_time``), ``wall_duration`` the wall clock
+    (None: the bag does not say). ``path_length`` is None when the bag has no VICON track of the
+    robot; ``object_end`` is '' when the run names no object or the bag does not say."""
 
     run_id: int
     task_id: int
@@ -74,6 +89,22 @@ class RunSummary:
     duration: float
     path_length: float | None
     subtasks: list[SubtaskSpan] = field(default_factory=list)
+    wall_duration: float | None = None
+    sim_time: bool = False
+    object_id: int = 0
+    object_end: str = ""
+
+    @property
+    def sim_duration(self) -> float | None:
+        """Sim seconds of the run (None when it ran on the wall clock)."""
+        return self.duration if self.sim_time else None
+
+    @property
+    def real_time_factor(self) -> float | None:
+        """Sim seconds per wall second over the run (None without both figures)."""
+        if not self.sim_time or not self.wall_duration or self.wall_duration <= 0:
+            return None
+        return self.duration / self.wall_duration
 
     @property
     def rows(self) -> int:
@@ -126,6 +157,8 @@ def _spans(events: Iterable[Any], run_end: float) -> list[SubtaskSpan]:
                                math.nan, UNFINISHED)
             spans.append(span)
         span.end, span.outcome, span.message = ev.stamp, ev.event, ev.message
+        wall = getattr(ev, "duration", None)
+        span.wall_duration = float(wall) if isinstance(wall, int | float) and wall > 0 else None
     for span in spans:
         if math.isnan(span.end):
             span.end = max(run_end, span.start)
@@ -134,19 +167,89 @@ def _spans(events: Iterable[Any], run_end: float) -> list[SubtaskSpan]:
     return spans
 
 
+def _names(world: Mapping[str, Any] | None) -> dict[int, str]:
+    """Entity id -> name: robots, furniture, the person, objects of the world."""
+    names = robot_names(world)
+    if not world:
+        return names
+    for key in ("furniture", "objects"):
+        for f in world.get(key) or []:
+            if isinstance(f, Mapping) and isinstance(f.get("id"), int) and f.get("name"):
+                names[f["id"]] = str(f["name"])
+    person = world.get("person")
+    if isinstance(person, Mapping) and isinstance(person.get("id"), int) and person.get("name"):
+        names[person["id"]] = str(person["name"])
+    return names
+
+
+def describe_object(state: Any, world: Mapping[str, Any] | None = None) -> str:
+    """Where a simulated object is (an ``ObjectState``): ``'chipstar_red held by person_1 at
+    (6.05, 1.00, 1.00) m'``, ``'... on small_table (6003) at ...'``, ``'... on the floor ...'``."""
+    names = _names(world)
+    if state.held_by:
+        where = f"held by {state.held_by}"
+    elif state.furniture_id:
+        name = names.get(state.furniture_id)
+        where = f"on {name} ({state.furniture_id})" if name else f"on {state.furniture_id}"
+    else:
+        where = "on the floor" if state.z < 0.1 else "not on any furniture"
+    return f"{state.name} {where} at ({state.x:.2f}, {state.y:.2f}, {state.z:.2f}) m"
+
+
+def object_end(object_id: int, t: float, objects: Sequence[tuple[float, Mapping[int, Any]]],
+               db_writes: Iterable[Any] = (), world: Mapping[str, Any] | None = None) -> str:
+    """Where object ``object_id`` was when a run ended at ``t``: the simulator's first object
+    states at or after ``t`` (else its last ones), else the last DB write of the object until
+    ``t`` + 1 s; '' when neither says. ``objects`` must be sorted by stamp."""
+    if not object_id:
+        return ""
+    if objects:
+        i = bisect.bisect_left(objects, t - 1e-6, key=lambda item: item[0])
+        _, seen = objects[i] if i < len(objects) else objects[-1]
+        if object_id in seen:
+            return describe_object(seen[object_id], world)
+    last = None
+    for w in db_writes:
+        if w.stamp > t + _DB_LAG:
+            break
+        for rec in w.records:
+            if rec.get("id") == object_id:
+                last = rec
+    if last is None:
+        return ""
+    names = _names(world)
+    name = last.get("name") or names.get(object_id) or str(object_id)
+    place = int(last.get("place") or 0)
+    code = int(last.get("state") or 0)
+    state = {1: "present", 2: "grasped"}.get(code, f"state {code}")
+    where = f"{names[place]} ({place})" if place in names else str(place)
+    return f"{name}: {state}, place {where} (DB)"
+
+
+def _published(final: Any) -> bool:
+    """Whether a final status carries the scheduler's durations (0 and 0: a bag from before)."""
+    d, w = getattr(final, "duration", math.nan), getattr(final, "wall_duration", math.nan)
+    return any(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in (d, w))
+
+
 def run_summaries(statuses: Iterable[Any], events: Iterable[Any],
                   vicon: Mapping[str, Sequence[tuple[float, ...]]],
-                  world: Mapping[str, Any] | None, until: float | None = None
-                  ) -> list[RunSummary]:
+                  world: Mapping[str, Any] | None, until: float | None = None, *,
+                  requests: Iterable[Any] = (),
+                  objects: Sequence[tuple[float, Mapping[int, Any]]] = (),
+                  db_writes: Sequence[Any] = ()) -> list[RunSummary]:
     """One :class:`RunSummary` per run id seen in ``statuses`` or ``events`` (both in stamp
     order), ordered by start. A run without a final status is "unfinished" and ends at
-    ``until`` (the end of the recording) if given, else at its last message."""
+    ``until`` (the end of the recording) if given, else at its last message. ``requests``
+    (``RequestEvent``) name each run's object; ``objects`` / ``db_writes`` say where it ended."""
     by_run_status: dict[int, list[Any]] = {}
     by_run_events: dict[int, list[Any]] = {}
     for st in statuses:
         by_run_status.setdefault(st.run_id, []).append(st)
     for ev in events:
         by_run_events.setdefault(ev.run_id, []).append(ev)
+    object_of = {int(r.run_id): int(r.object_id) for r in requests
+                 if getattr(r, "result", 1) == 1 and getattr(r, "run_id", 0)}
     names = robot_names(world)
     out: list[RunSummary] = []
     for run_id in set(by_run_status) | set(by_run_events):
@@ -155,21 +258,33 @@ def run_summaries(statuses: Iterable[Any], events: Iterable[Any],
         final = next((s for s in reversed(sts) if s.state in FINAL_STATES), None)
         running = next((s for s in sts if s.state == "running"), None)
         start = (running or first).stamp
+        wall: float | None = None
+        sim = 0.0 < start < SIM_STAMP_LIMIT
         if final is not None:
             end, outcome, message = final.stamp, final.state, final.message
+            duration = end - start
+            if _published(final):  # the scheduler's own figures
+                duration, wall = float(final.duration), float(final.wall_duration)
+                if getattr(final, "sim_time", None) is not None:
+                    sim = bool(final.sim_time)
         else:
             last = max([s.stamp for s in sts] + [e.stamp for e in evs])
             end = until if until is not None and until >= last else last
             outcome, message = UNFINISHED, sts[-1].message if sts else ""
+            duration = end - start
+        if not sim and wall is None and final is not None:
+            wall = duration  # ROS time is the wall clock
         robot_id = int(first.robot_id)
         robot = names.get(robot_id, "")
         track = vicon.get(robot) if robot else None
+        object_id = object_of.get(run_id, 0)
         out.append(RunSummary(
             run_id=run_id, task_id=int(first.task_id),
             task_name=str(getattr(first, "task_name", "") or ""), robot_id=robot_id,
             robot=robot, outcome=outcome, message=message, start=start, end=end,
-            duration=end - start,
+            duration=duration,
             path_length=path_length(track, start, end) if track else None,
-            subtasks=_spans(evs, end)))
+            subtasks=_spans(evs, end), wall_duration=wall, sim_time=sim, object_id=object_id,
+            object_end=object_end(object_id, end, objects, db_writes, world)))
     out.sort(key=lambda r: (r.start, r.run_id))
     return out

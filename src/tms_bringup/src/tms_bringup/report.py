@@ -1,14 +1,21 @@
 """``rosrun tms_bringup report <bag> [<bag> ...] [--out DIR]``: a run report from bags, no master.
 
 For each bag (:func:`tms_bringup.bagdata.read_bag`) the report folder gets PNG figures and one
-self-contained ``index.html`` (figures embedded as data URIs, and written beside it):
+self-contained ``index.html`` (figures embedded as data URIs, and written beside it). The page
+starts with a summary of every run of every bag (task, robot, outcome, sim and wall seconds,
+real-time factor, path length, where the object ended), then per bag:
 
 - a top-down map of the room: floor, furniture footprints, the VICON tracks of the robots, the
   wagon and the person, each robot's odometry (dashed) beside its VICON track;
 - a timeline of every task run: a bar per subtask coloured by outcome, parallel subtasks on their
   own rows, the failure message where one failed;
-- the snapshot frames of each run in order, captioned like the paper's Fig. 7/8;
-- a table per run (task, robot, outcome, duration, path length, message) with its emitted script.
+- the snapshot frames of each run in order, captioned like the paper's Fig. 7/8: those of the
+  camera that follows the acting robot (``follow/<robot>``) where the bag has them;
+- a table per run (task, robot, outcome, durations, path length, message) with its emitted
+  script, collapsed.
+
+Durations say their clock: "sim" (the simulator's time, ROS time under it) or "wall". A run's
+figures are the scheduler's own from its final status (:mod:`tms_bringup.metrics`).
 
 Figures are drawn with matplotlib's Agg canvas directly (no pyplot, no display needed). All text
 from a bag is HTML-escaped.
@@ -31,7 +38,8 @@ from pathlib import Path
 from tms_bringup.bagdata import BagError, BagRun, Snapshot, read_bag, repaired_name, salvage
 from tms_bringup.metrics import UNFINISHED, RunSummary, run_summaries, vicon_until
 
-__all__ = ["OUTCOME_COLOURS", "build_report", "fmt_metres", "fmt_seconds", "main"]
+__all__ = ["OUTCOME_COLOURS", "build_report", "fmt_metres", "fmt_seconds", "main",
+           "run_frames", "summary_rows"]
 
 OUTCOME_COLOURS = {"succeeded": "#2e9d44", "aborted": "#d62728", "preempted": "#ff8c1a",
                    UNFINISHED: "#9a9a9a"}
@@ -49,14 +57,21 @@ th{background:#f2f2f2}img{max-width:100%}pre{background:#f7f7f7;padding:.6em;ove
 font-size:.85em;border:1px solid #ddd}.outcome{font-weight:bold;color:#fff;padding:0 .4em;
 border-radius:3px}.warn{color:#a33}figure{margin:.5em 0}figcaption{font-size:.9em;color:#444}
 ol.frames{columns:2;font-size:.9em}.num{text-align:right;font-variant-numeric:tabular-nums}
+details>summary{cursor:pointer;color:#345}table.summary td,table.summary th{font-size:.92em}
 """
+_FOLLOW = "follow/"  # frame_id prefix of the camera that follows a robot (tms_sim)
 
 
-def fmt_seconds(value: float | None) -> str:
-    """A duration as the report prints it: ``'11.55 s'`` ('—' when unknown)."""
+def fmt_seconds(value: float | None, clock: str = "") -> str:
+    """A duration as the report prints it: ``'11.55 s sim'`` / ``'3.80 s wall'`` with its
+    ``clock`` ('sim' or 'wall'; ``'11.55 s'`` without), '—' when unknown."""
     if value is None or not math.isfinite(value):
         return "—"
-    return f"{value:.2f} s"
+    return f"{value:.2f} s" + (f" {clock}" if clock else "")
+
+
+def _num(value: float | None, digits: int = 2) -> str:
+    return "—" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
 def fmt_metres(value: float | None) -> str:
@@ -99,6 +114,11 @@ def _origin(bag: BagRun) -> float:
 
 def _time_axis_label(bag: BagRun) -> str:
     return "sim time [s]" if _origin(bag) == 0.0 else "time since the bag started [s]"
+
+
+def _clock(bag: BagRun) -> str:
+    """The clock of the bag's stamps: 'sim' under the simulator, else 'wall'."""
+    return "sim" if _origin(bag) == 0.0 else "wall"
 
 
 # --- figures ------------------------------------------------------------------------------------
@@ -305,8 +325,16 @@ class Frame:
     file: str = ""
 
 
+def _pick_snapshot(shots: Sequence[Snapshot], robot: str) -> Snapshot | None:
+    """Of the frames sharing a stamp: the one that follows ``robot``, else one of a fixed camera
+    (never one that follows another robot)."""
+    mine = next((s for s in shots if s.frame_id == _FOLLOW + robot), None) if robot else None
+    return mine or next((s for s in shots if not s.frame_id.startswith(_FOLLOW)), None)
+
+
 def run_frames(bag: BagRun, run: RunSummary) -> list[Frame]:
-    """The run's snapshots in stamp order, each with the events that share its stamp."""
+    """The run's snapshots in stamp order, each with the events that share its stamp: the frame
+    of the camera that follows the run's robot where there is one (see :func:`_pick_snapshot`)."""
     shots = sorted(bag.snapshots, key=lambda s: s.stamp)
     stamps = [s.stamp for s in shots]
     groups: dict[float, list[str]] = {}
@@ -316,12 +344,14 @@ def run_frames(bag: BagRun, run: RunSummary) -> list[Frame]:
     frames: list[Frame] = []
     origin = _origin(bag)
     for stamp in sorted(groups):
-        i = bisect.bisect_left(stamps, stamp - _MATCH)
-        if i < len(shots) and abs(shots[i].stamp - stamp) <= _MATCH:
-            frames.append(Frame(shots[i], groups[stamp]))
+        lo = bisect.bisect_left(stamps, stamp - _MATCH)
+        hi = bisect.bisect_right(stamps, stamp + _MATCH)
+        shot = _pick_snapshot(shots[lo:hi], run.robot)
+        if shot is not None:
+            frames.append(Frame(shot, groups[stamp]))
     for n, frame in enumerate(frames):
         frame.caption = (f"({_letter(n)}) {', '.join(frame.what)} — "
-                         f"t = {frame.snapshot.stamp - origin:.1f} s")
+                         f"t = {frame.snapshot.stamp - origin:.1f} s {_clock(bag)}")
     return frames
 
 
@@ -397,7 +427,8 @@ def _bag_summary(bag: BagRun, runs: Sequence[RunSummary]) -> list[str]:
            f"<tr><th>file</th><td>{_e(bag.path)}</td></tr>",
            f"<tr><th>size</th><td>{_e(size)}</td></tr>",
            f"<tr><th>recorded</th><td>{bag.start - origin:.2f} s – {bag.end - origin:.2f} s "
-           f"({_e(_time_axis_label(bag).split(' [')[0])}), {fmt_seconds(bag.duration)}</td></tr>",
+           f"({_e(_time_axis_label(bag).split(' [')[0])}), "
+           f"{fmt_seconds(bag.duration, _clock(bag))}</td></tr>",
            f"<tr><th>messages</th><td>{total} on {len(bag.counts)} topics</td></tr>",
            f"<tr><th>task runs</th><td>{len(runs)}; requests {len(bag.request_events)}, "
            f"rp_cmd calls {len(bag.rp_events)}, DB writes {len(bag.db_writes)}, "
@@ -431,8 +462,21 @@ def _bag_summary(bag: BagRun, runs: Sequence[RunSummary]) -> list[str]:
     return out
 
 
-def _run_table(bag: BagRun, run: RunSummary) -> list[str]:
-    origin = _origin(bag)
+def _run_durations(run: RunSummary) -> str:
+    """'59.63 s sim, 19.55 s wall (3.05x real time)' / '3.20 s wall'."""
+    if not run.sim_time:
+        return fmt_seconds(run.wall_duration if run.wall_duration is not None
+                           else run.duration, "wall")
+    text = fmt_seconds(run.duration, "sim")
+    if run.wall_duration is not None:
+        text += f", {fmt_seconds(run.wall_duration, 'wall')}"
+        if run.real_time_factor is not None:
+            text += f" ({run.real_time_factor:.2f}x real time)"
+    return text
+
+
+def _run_table(bag: BagRun, run: RunSummary, anchor: str) -> list[str]:
+    origin, clock = _origin(bag), _clock(bag)
     task = f"{run.task_id} {run.task_name}".strip()
     robot = f"{run.robot} ({run.robot_id})" if run.robot else str(run.robot_id)
     out = ["<table>",
@@ -440,36 +484,83 @@ def _run_table(bag: BagRun, run: RunSummary) -> list[str]:
            f"<tr><th>robot</th><td>{_e(robot)}</td></tr>",
            f"<tr><th>outcome</th><td>{_outcome(run.outcome)}</td></tr>",
            f"<tr><th>start – end</th><td>{run.start - origin:.2f} s – "
-           f"{run.end - origin:.2f} s</td></tr>",
-           f"<tr><th>duration</th><td>{_e(fmt_seconds(run.duration))}</td></tr>",
+           f"{run.end - origin:.2f} s {clock}</td></tr>",
+           f"<tr><th>duration</th><td>{_e(_run_durations(run))}</td></tr>",
            f"<tr><th>path length (VICON)</th><td>{_e(fmt_metres(run.path_length))}</td></tr>",
+           f"<tr><th>object at the end</th><td>{_e(run.object_end or '—')}</td></tr>",
            f"<tr><th>message</th><td>{_e(run.message)}</td></tr>",
            "</table>"]
     if run.subtasks:
-        out.append("<table><tr><th>row</th><th>subtask</th><th>id</th><th>start</th>"
-                   "<th>end</th><th>duration</th><th>outcome</th><th>message</th></tr>")
-        for s in run.subtasks:
-            out.append(f"<tr><td class=num>{s.row}</td><td>{_e(s.label)}</td>"
-                       f"<td>{s.subtask_id}</td><td class=num>{s.start - origin:.2f} s</td>"
-                       f"<td class=num>{s.end - origin:.2f} s</td>"
-                       f"<td class=num>{_e(fmt_seconds(s.duration))}</td>"
-                       f"<td>{_outcome(s.outcome)}</td><td>{_e(s.message)}</td></tr>")
+        out.append(f"<table><tr><th>row</th><th>subtask</th><th>id</th><th>start</th>"
+                   f"<th>end</th><th>{clock} s</th>"
+                   + ("<th>wall s</th>" if clock == "sim" else "")
+                   + "<th>outcome</th><th>message</th></tr>")
+        for sub in run.subtasks:
+            wall = f"<td class=num>{_num(sub.wall_duration)}</td>" if clock == "sim" else ""
+            out.append(f"<tr><td class=num>{sub.row}</td><td>{_e(sub.label)}</td>"
+                       f"<td>{sub.subtask_id}</td><td class=num>{sub.start - origin:.2f} s</td>"
+                       f"<td class=num>{sub.end - origin:.2f} s</td>"
+                       f"<td class=num>{_num(sub.duration)}</td>{wall}"
+                       f"<td>{_outcome(sub.outcome)}</td><td>{_e(sub.message)}</td></tr>")
         out.append("</table>")
     script = bag.scripts.get(run.run_id)
     if script is not None:
         where = f" (written to {_e(script.path)})" if script.path else ""
-        out.append(f"<p>task string <code>{_e(script.rpn)}</code>; emitted SMACH "
-                   f"script{where}:</p><pre>{_e(script.text)}</pre>")
+        lines = script.text.count("\n") + (0 if script.text.endswith("\n") else 1)
+        out.append(f"<p>task string <code>{_e(script.rpn)}</code></p>"
+                   f'<details id="{anchor}-script"><summary>emitted SMACH script, {lines} '
+                   f"lines{where}</summary><pre>{_e(script.text)}</pre></details>")
     else:
         out.append("<p>no emitted script in the bag for this run.</p>")
     return out
 
 
-def _section(bag: BagRun, index: int, files: _Files, many: bool) -> tuple[str, str]:
-    """(anchor, HTML) of one bag's section; writes its figures."""
+def summary_rows(bag: BagRun) -> list[RunSummary]:
+    """Every run of the bag, with its object's end (see metrics.run_summaries)."""
+    return run_summaries(bag.statuses, bag.events, bag.vicon, bag.world, until=bag.end,
+                         requests=bag.request_events, objects=bag.objects,
+                         db_writes=bag.db_writes)
+
+
+def _summary_table(sections: Sequence[tuple[str, BagRun, list[RunSummary]]],
+                   many: bool) -> list[str]:
+    """One row per run of every bag, linked to its section."""
+    rows = [(anchor, bag, run) for anchor, bag, runs in sections for run in runs]
+    if not rows:
+        return ["<p>no task runs in the bag(s).</p>"]
+    head = ("<tr>" + ("<th>bag</th>" if many else "") + "<th>run</th><th>task</th><th>robot</th>"
+            "<th>outcome</th><th>sim s</th><th>wall s</th><th>real-time factor</th>"
+            "<th>path m</th><th>where the object ended</th></tr>")
+    out = ['<table class="summary" id="summary">', head]
+    for anchor, bag, run in rows:
+        sim = run.duration if run.sim_time else None
+        wall = run.wall_duration if run.wall_duration is not None or run.sim_time \
+            else run.duration
+        rtf = run.real_time_factor
+        robot = run.robot or (str(run.robot_id) if run.robot_id else "—")
+        out.append(
+            "<tr>" + (f"<td>{_e(bag.path.name)}</td>" if many else "")
+            + f'<td class=num><a href="#{anchor}-run{run.run_id}">{run.run_id}</a></td>'
+            f"<td>{_e(f'{run.task_id} {run.task_name}'.strip())}</td><td>{_e(robot)}</td>"
+            f"<td>{_outcome(run.outcome)}</td><td class=num>{_num(sim)}</td>"
+            f"<td class=num>{_num(wall)}</td><td class=num>{_num(rtf)}</td>"
+            f"<td class=num>{_num(run.path_length)}</td><td>{_e(run.object_end or '—')}</td>"
+            "</tr>")
+    out.append("</table>")
+    out.append("<p>sim s: the run's simulated time from running to its end; wall s: the same "
+               "on the wall clock; both as the task scheduler reported them in the run's final "
+               "status (what <code>rosrun tms_ur history</code> shows). A bag from before the "
+               "status carried them: the span of the status stamps, no wall figure. "
+               "real-time factor = sim s / wall s. path m: the robot's VICON track over the "
+               "run. where the object ended: the simulator's object states right after the "
+               "run, else the database's last write.</p>")
+    return out
+
+
+def _section(bag: BagRun, anchor: str, runs: list[RunSummary], files: _Files,
+             many: bool) -> str:
+    """The HTML of one bag's section; writes its figures."""
     prefix = _safe(_stem(bag.path))
-    anchor = f"bag{index + 1}"
-    runs = run_summaries(bag.statuses, bag.events, bag.vicon, bag.world, until=bag.end)
     parts = [f'<h2 id="{anchor}">{_e(bag.path.name)}</h2>' if many
              else f'<h2 id="{anchor}">bag</h2>']
     parts += _bag_summary(bag, runs)
@@ -495,8 +586,9 @@ def _section(bag: BagRun, index: int, files: _Files, many: bool) -> tuple[str, s
         parts.append("<p>no task runs in this bag.</p>")
     for run in runs:
         title = f"run {run.run_id}: {run.task_name or run.task_id}"
-        parts.append(f"<h3>{_e(title)} {_outcome(run.outcome)}</h3>")
-        parts += _run_table(bag, run)
+        parts.append(f'<h3 id="{anchor}-run{run.run_id}">{_e(title)} '
+                     f"{_outcome(run.outcome)}</h3>")
+        parts += _run_table(bag, run, f"{anchor}-run{run.run_id}")
         frames = run_frames(bag, run)
         if frames:
             sheet, problems = frames_figure(frames, title)
@@ -515,7 +607,7 @@ def _section(bag: BagRun, index: int, files: _Files, many: bool) -> tuple[str, s
                              + "</ul>")
         elif bag.snapshots or bag.has_sim:
             parts.append("<p>no snapshot frames for this run.</p>")
-    return anchor, "\n".join(parts)
+    return "\n".join(parts)
 
 
 def build_report(bags: Sequence[Path | str | BagRun], out_dir: Path | str | None = None) -> Path:
@@ -532,15 +624,17 @@ def build_report(bags: Sequence[Path | str | BagRun], out_dir: Path | str | None
     out.mkdir(parents=True, exist_ok=True)
     files = _Files(out)
     many = len(data) > 1
-    sections = [_section(bag, i, files, many) for i, bag in enumerate(data)]
+    runs = [(f"bag{i + 1}", bag, summary_rows(bag)) for i, bag in enumerate(data)]
+    sections = [_section(bag, anchor, rows, files, many) for anchor, bag, rows in runs]
     title = "ROS-TMS run report — " + ", ".join(p.name for p in paths)
     nav = ""
     if many:
         nav = "<ol>" + "".join(f'<li><a href="#{a}">{_e(b.path.name)}</a></li>'
-                               for (a, _), b in zip(sections, data, strict=True)) + "</ol>"
+                               for a, b, _ in runs) + "</ol>"
+    summary = "\n".join(["<h2>runs</h2>", *_summary_table(runs, many)])
     page = (f"<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
             f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>\n"
-            f"<h1>{_e(title)}</h1>\n{nav}\n" + "\n".join(s for _, s in sections)
+            f"<h1>{_e(title)}</h1>\n{summary}\n{nav}\n" + "\n".join(sections)
             + "\n<p style='color:#777;font-size:.8em'>made by rosrun tms_bringup report "
             "from the bag(s) alone (rosbags, no ROS master).</p></body></html>\n")
     index = out / "index.html"
