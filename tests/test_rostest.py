@@ -15,3 +15,5 @@ def test_tms_ts_rostest(tmp_path):
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
     assert "SUCCESS" in out and "paper_example" in out
+    # tms_ts.launch's recorder: a closed bag of the task scheduler's topics
+    assert sorted(p.suffix for p in (tmp_path / "bags").iterdir()) == [".bag"], out[-4000:]

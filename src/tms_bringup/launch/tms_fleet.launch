@@ -22,11 +22,17 @@
        about 3x the controllers fall behind their odometry (src/tms_sim/README.md) -->
   <arg name="max_rtf" default="3"/>
   <arg name="subtask_timeout" default="300.0"/>
-  <!-- a ROS parameter that holds the simulation before its first step while true (the Python
-       bringup sets it until its rosbag recorder is connected to every publisher) -->
-  <arg name="hold_param" default=""/>
+  <!-- the run's bag (see tms_ts.launch) -->
+  <arg name="record" default="true"/>
+  <arg name="bag_dir" default="$(optenv TMS_BAGS_DIR)"/>
+  <!-- a ROS parameter that holds the simulation before its first step while true: set here
+       and released by the recorder once it is connected to every node (with record), or by the
+       Python bringup, which passes its own, once its recorder is -->
+  <arg name="hold_param" default="$(eval '/tms_recorder/hold_sim' if arg('record') else '')"/>
 
   <param name="/use_sim_time" value="true"/>
+  <param if="$(eval arg('record') and arg('hold_param') != '')" name="$(arg hold_param)"
+         value="true"/>
   <rosparam command="load" file="$(arg params_file)"/>
 
   <include file="$(find tms_bringup)/launch/tms_ts.launch">
@@ -37,6 +43,10 @@
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
     <!-- served once the bridge has put its room into the DB -->
     <arg name="world_topic" value="/tms_sim/world_ready"/>
+    <arg name="record" value="$(arg record)"/>
+    <arg name="bag_dir" value="$(arg bag_dir)"/>
+    <arg name="record_scenario" value="$(arg scenario)"/>
+    <arg name="record_hold" value="$(eval arg('hold_param') if arg('record') else '')"/>
   </include>
 
   <node pkg="tms_sim" type="tms_sim_bridge" name="tms_sim_bridge" output="screen"

@@ -13,13 +13,19 @@
        machine is busy -->
   <arg name="max_rtf" default="10"/>
   <arg name="subtask_timeout" default="300.0"/>
-  <!-- a ROS parameter that holds the simulation before its first step while true (the Python
-       bringup sets it until its rosbag recorder is connected to every publisher) -->
-  <arg name="hold_param" default=""/>
+  <!-- the run's bag (see tms_ts.launch) -->
+  <arg name="record" default="true"/>
+  <arg name="bag_dir" default="$(optenv TMS_BAGS_DIR)"/>
+  <!-- a ROS parameter that holds the simulation before its first step while true: set here
+       and released by the recorder once it is connected to every node (with record), or by the
+       Python bringup, which passes its own, once its recorder is -->
+  <arg name="hold_param" default="$(eval '/tms_recorder/hold_sim' if arg('record') else '')"/>
   <!-- a frame of the room at each subtask event, into the bag -->
   <arg name="snapshots" default="true"/>
 
   <param name="/use_sim_time" value="true"/>
+  <param if="$(eval arg('record') and arg('hold_param') != '')" name="$(arg hold_param)"
+         value="true"/>
 
   <include file="$(find tms_bringup)/launch/tms_ts.launch">
     <arg name="db_path" value="$(arg db_path)"/>
@@ -28,6 +34,10 @@
     <arg name="subtask_timeout" value="$(arg subtask_timeout)"/>
     <!-- served once the bridge has put its room into the DB -->
     <arg name="world_topic" value="/tms_sim/world_ready"/>
+    <arg name="record" value="$(arg record)"/>
+    <arg name="bag_dir" value="$(arg bag_dir)"/>
+    <arg name="record_scenario" value="$(arg scenario)"/>
+    <arg name="record_hold" value="$(eval arg('hold_param') if arg('record') else '')"/>
   </include>
 
   <!-- every node is respawned if it dies (issue 6): a run in flight then ends with a reason, and

@@ -19,6 +19,14 @@
        holds the world that is there (tms_sim.launch: the simulator's /tms_sim/world_ready);
        empty = serve at once -->
   <arg name="world_topic" default=""/>
+  <!-- the run's bag: rosbag record of the TMS topics by name into bag_dir (empty:
+       $TMS_BAGS_DIR, else ~/.ros/tms_bags), closed on Ctrl-C (tms_bringup.recorder_node). The
+       Python bringup passes record:=false: it records itself. tms_sim.launch / tms_fleet.launch
+       pass the scenario whose topics to record and the parameter the simulator is held on -->
+  <arg name="record" default="true"/>
+  <arg name="bag_dir" default="$(optenv TMS_BAGS_DIR)"/>
+  <arg name="record_scenario" default=""/>
+  <arg name="record_hold" default=""/>
 
   <node pkg="tms_db" type="tms_db_manager" name="tms_db_manager" output="screen" respawn="true"
         respawn_delay="1">
@@ -35,6 +43,10 @@
     <param name="service_wait_timeout" value="$(arg service_wait_timeout)"/>
     <param name="world_topic" value="$(arg world_topic)"/>
   </node>
+
+  <node if="$(arg record)" pkg="tms_bringup" type="recorder" name="tms_recorder" output="screen"
+        respawn="true" respawn_delay="2"
+        args="--bag-dir '$(arg bag_dir)' --scenario '$(arg record_scenario)' --hold-param '$(arg record_hold)'"/>
 
   <!-- plain-text requests: rostopic pub /tms_ur/request_text std_msgs/String "data: '...'" -->
   <node pkg="tms_ur" type="tms_ur_text" name="tms_ur_text" output="screen"/>

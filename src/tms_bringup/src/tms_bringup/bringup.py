@@ -6,7 +6,9 @@
 ``tms_bringup: ready`` and runs until Ctrl-C or until a required node dies.
 
 Every bringup records its run with Debian's ``rosbag record`` into ``<bag dir>/<start
-time>_<scenario>.bag`` (default bag dir ``$TMS_BAGS_DIR``, else ``~/.ros/tms_bags``). Order:
+time>_<scenario>.bag`` (default bag dir ``$TMS_BAGS_DIR``, else ``~/.ros/tms_bags``), and passes
+``record:=false`` to the launch file (whose recorder node, :mod:`tms_bringup.recorder_node`, is
+for ``roslaunch``; it would record the run twice). Order:
 repair the ``.bag.active`` files a crash left in the bag dir; a master (if none runs); the
 recorder, subscribed to the run's topics by explicit name; the nodes, with the simulator held
 before its first step; once the recorder is connected to every publisher, the simulator starts.
@@ -383,7 +385,9 @@ def main(argv: list[str] | None = None) -> int:
     except network.NetworkError as exc:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
-    launch_args = list(args.launch_args)
+    # the launch files' own recorder would record the run a second time: the bringup records it
+    # itself (its recorder is up before any node, and starts again after a master restart)
+    launch_args = [*args.launch_args, "record:=false"]
     if args.sim or args.scenario or args.fast:
         args.launch = "tms_sim.launch"
     sim = args.launch == "tms_sim.launch"

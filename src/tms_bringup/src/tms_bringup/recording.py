@@ -595,6 +595,12 @@ class Recorder:
             return True
         return bool(_group_alive(self._proc.pid))
 
+    @property
+    def watching(self) -> bool:
+        """Whether the watch (see :meth:`watch`) is on: False before it, after ``stop()``, and
+        once it gave up restarting a recorder that died."""
+        return self._watch is not None and self._watch.is_alive()
+
     def _alive(self) -> list[int]:
         if self._proc is None:
             return []
