@@ -196,6 +196,9 @@ def test_history_gives_a_run_s_duration_on_both_clocks():
     # without the simulator the ROS stamps are wall-clock times: one figure, named wall
     wall = dict(run, submitted_stamp=1.7e9, started_stamp=1.7e9 + 0.5, ended_stamp=1.7e9 + 30.4)
     assert "took 29.9 s wall" in run_details(wall, []) and "s sim" not in run_details(wall, [])
+    # ended by the next scheduler, whose (relaunched) sim clock started over: wall time only
+    restarted = dict(run, state="aborted", message="scheduler restarted", ended_stamp=0.004)
+    assert "took 29.9 s wall (until the restart)" in run_details(restarted, [])
     unended = runs_table([dict(run, state="running", ended_stamp=0.0, ended="")])
     assert re.search(r"running\s+-\s+all 3", unended.splitlines()[1]), unended
 

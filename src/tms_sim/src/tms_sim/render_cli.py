@@ -78,6 +78,9 @@ def write_png(data: bytes, target: str) -> int:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or Path("."))
         with os.fdopen(fd, "wb") as out:
             out.write(data)
+        umask = os.umask(0)  # mkstemp makes it 0600: give it the mode open() would have
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except OSError as exc:
         raise RenderError(f"cannot write {target}: {exc.strerror or exc}") from None

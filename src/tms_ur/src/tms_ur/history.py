@@ -12,6 +12,7 @@ from datetime import datetime
 from typing import Any
 
 from tms_ts.clocks import SIM, WALL, is_sim_stamp, seconds, span
+from tms_ts.journal import RESTARTED
 
 STATES = ("queued", "running", "succeeded", "aborted", "preempted", "unfinished")
 DEFAULT_LIMIT = 20
@@ -71,8 +72,12 @@ def _duration(run: dict[str, Any]) -> str:
     """The run's duration from its start to its end, on both clocks: the same instants as its
     final status and its message (``89.0 s sim (29.9 s wall)``; ``29.9 s wall`` without sim)."""
     start, end = float(run.get("started_stamp") or 0), float(run.get("ended_stamp") or 0)
+    wall = _wall_seconds(run.get("started", ""), run.get("ended", ""))
+    if str(run.get("message", "")).startswith(RESTARTED) and start:
+        # ended by the next scheduler: its end is on another clock (a relaunched simulator
+        # starts its time over), so only the wall time to that end says anything
+        return f"{seconds(wall, WALL)} (until the restart)"
     if start and end and end >= start:
-        wall = _wall_seconds(run.get("started", ""), run.get("ended", ""))
         return span(end - start, wall, _sim(run))
     return "-"
 
