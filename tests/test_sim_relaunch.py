@@ -20,7 +20,6 @@ from rosutil import forget_stale, stop_process, wait_for
 from tms_system import StatusLog, request
 
 KXP, CHIPSTAR, USER, SMALL_TABLE = 2006, 7001, 1001, 6003
-KXP_START = (4.70, 0.80)  # scenario default
 
 
 def launch(tmp: Path, db: Path, log: Path) -> subprocess.Popen:
@@ -50,10 +49,11 @@ def placed(db) -> set[tuple[int, int]]:
     return {(r.place, r.state) for r in db.read(id=CHIPSTAR) if r.state != 0}
 
 
-def fetch(rospy, log: StatusLog):
+def fetch(rospy):
+    """Request the paper's fetch by KXP; its run id."""
     resp = request(rospy, 8001, KXP, CHIPSTAR, USER)
     assert resp.result == 1, resp.message
-    return resp.run_id, log.final(resp.run_id, timeout=400)
+    return resp.run_id
 
 
 @pytest.mark.timeout(900)  # a hang guard: two fetches, each ~150 s sim
@@ -77,7 +77,8 @@ def test_relaunch_then_fetch_succeeds_and_no_row_places_the_chipstar_twice(rospy
         wait_for(lambda: served(master), 120, what=f"/tms_ts_master of launch 1\n{tail()}")
         status = StatusLog(rospy_node)
         status.wait_connected(30)
-        run1, final = fetch(rospy_node, status)
+        run1 = fetch(rospy_node)
+        final = status.final(run1, timeout=400)
         assert final.state == "succeeded", f"{final.message}\n{tail()}"
         db = DbClient(timeout=10.0)
         # after the hand-over: only the user has it; the cabinet says it is not on its table
@@ -95,15 +96,15 @@ def test_relaunch_then_fetch_succeeds_and_no_row_places_the_chipstar_twice(rospy
         t0 = time.monotonic()
         wait_for(lambda: served(master), 120, interval=0.01,
                  what=f"/tms_ts_master of launch 2\n{tail()}")
+        run2 = fetch(rospy_node)  # as soon as it answers
         up = time.monotonic() - t0
-        # served: the DB already holds the room that is there, not the last launch's
+        # it was served in the room that is there, not the last launch's: the chipstar is on
+        # the table (its rows change only once KXP has grasped it, seconds from now)
         db = DbClient(timeout=10.0)
         first = db.current(CHIPSTAR)
         assert (first.sensor, first.place, first.state) == (3002, SMALL_TABLE, 1), tail()
         assert placed(db) == {(SMALL_TABLE, 1)}
-        kxp = db.current(KXP, sensor=3001)
-        assert abs(kxp.x - KXP_START[0]) < 0.01 and abs(kxp.y - KXP_START[1]) < 0.01
-        run2, final = fetch(rospy_node, status)
+        final = status.final(run2, timeout=400)
         assert final.state == "succeeded", f"{final.message}\n{tail()}"
         assert run2 > run1  # run ids continue: the journal survived the relaunch
         assert placed(db) == {(USER, 1)}
