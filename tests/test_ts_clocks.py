@@ -19,8 +19,17 @@ def test_a_span_names_sim_and_wall_and_a_wall_only_one_says_wall():
     assert clocks.span(12.0, math.nan, sim=False) == "12.0 s wall"
     assert clocks.seconds(600, clocks.WALL, None) == "600 s wall"
     assert clocks.seconds(-1.0, clocks.SIM) == "-" and clocks.seconds(math.nan, clocks.SIM) == "-"
-    with pytest.raises(ValueError, match="'ros'"):
+    with pytest.raises(ValueError, match="clock: use 'sim' or 'wall'"):
         clocks.seconds(1.0, "ros")
+    # any value a caller can pass: a documented error, never another
+    for bad in ("1", None, True, [1.0], complex(1, 1)):
+        with pytest.raises(TypeError, match="a number of seconds"):
+            clocks.span(bad, 1.0, sim=True)
+    with pytest.raises(ValueError, match="float64's range"):
+        clocks.seconds(10 ** 400, clocks.WALL)
+    with pytest.raises(TypeError, match="sim: True or False"):
+        clocks.span(1.0, 1.0, sim="yes")
+    assert clocks.seconds(math.inf, clocks.SIM) == "-"
 
 
 def test_a_clock_says_whether_it_is_sim_time():

@@ -43,31 +43,57 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_TYPES = {"camera": str, "width": int, "height": int, "output": str, "timeout": float}
+
+
+def _option(args: argparse.Namespace, name: str) -> Any:
+    """``args.<name>`` of the type the parser gives it; TypeError naming it otherwise."""
+    if not isinstance(args, argparse.Namespace):
+        raise TypeError(f"args: the parsed arguments (argparse.Namespace), not "
+                        f"{type(args).__name__}")
+    value = getattr(args, name, None)
+    kind = _TYPES[name]
+    ok = isinstance(value, int | float) if kind is float else isinstance(value, kind)
+    if not ok or isinstance(value, bool):
+        raise TypeError(f"--{name}: {kind.__name__} expected, not {type(value).__name__}")
+    return value
+
+
 def check_args(args: argparse.Namespace) -> None:
     """What argparse cannot check; ValueError naming the option and the value."""
     lo, hi = SIZE_LIMITS
     for name in ("width", "height"):
-        value = getattr(args, name)
+        value = _option(args, name)
         if value != 0 and not lo <= value <= hi:
             raise ValueError(f"--{name} {value}: give 0 (the camera's size) or {lo}..{hi} "
                              f"pixels")
-    if not args.camera.strip():
+    if not _option(args, "camera").strip():
         raise ValueError("--camera: empty name")
-    if not 0 < args.timeout <= 3600:
-        raise ValueError(f"--timeout {args.timeout:g}: give wall seconds in (0, 3600]")
+    _option(args, "output")
+    timeout = _option(args, "timeout")
+    if not 0 < timeout <= 3600:  # NaN fails this too
+        raise ValueError(f"--timeout {timeout:g}: give wall seconds in (0, 3600]")
 
 
 def output_path(args: argparse.Namespace) -> str:
     """``--output``, or ``<camera>.png`` (``follow/kxp`` -> ``follow_kxp.png``)."""
-    if args.output:
-        return args.output
-    return args.camera.strip().replace("/", "_") + ".png"
+    output = _option(args, "output")
+    if output:
+        return output
+    return _option(args, "camera").strip().replace("/", "_") + ".png"
 
 
 def write_png(data: bytes, target: str) -> int:
-    """Write PNG ``data`` to ``target`` ('-' = stdout) whole or not at all; bytes written."""
+    """Write PNG ``data`` to ``target`` ('-' = stdout) whole or not at all; bytes written.
+    ValueError for data that is no PNG or an empty name; RenderError if it cannot be written."""
+    if not isinstance(data, bytes | bytearray):
+        raise TypeError(f"data: PNG bytes, not {type(data).__name__}")
+    if not isinstance(target, str):
+        raise TypeError(f"target: a file name, not {type(target).__name__}")
     if not data.startswith(PNG_MAGIC):
-        raise RenderError("the simulator's answer holds no PNG image")
+        raise ValueError("the simulator's answer holds no PNG image")
+    if not target or "\0" in target:
+        raise ValueError("target: give a file name (or '-' for standard output)")
     if target == "-":
         sys.stdout.buffer.write(data)
         sys.stdout.buffer.flush()
@@ -129,7 +155,10 @@ def render(args: argparse.Namespace) -> str:
     if not resp.ok:
         raise RenderError(f"the simulator refused: {resp.message}")
     target = output_path(args)
-    size = write_png(bytes(resp.compressed.data), target)
+    try:
+        size = write_png(bytes(resp.compressed.data), target)
+    except ValueError as exc:  # no PNG in the answer, a name the OS refuses
+        raise RenderError(str(exc)) from None
     where = "standard output" if target == "-" else target
     return (f"render: {resp.image.width}x{resp.image.height} from camera "
             f"{resp.compressed.header.frame_id or args.camera} at "

@@ -8,6 +8,7 @@ publishes or reports goes through :func:`span` or :func:`seconds`, so it says wh
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 
 SIM, WALL = "sim", "wall"
@@ -20,8 +21,10 @@ class NamedClock:
     """A clock (``() -> seconds``) that knows whether it is sim time or the wall clock."""
 
     def __init__(self, fn: Callable[[], float], name: str) -> None:
-        if name not in (SIM, WALL):
-            raise ValueError(f"clock name {name!r}: use {SIM!r} or {WALL!r}")
+        if not callable(fn):
+            raise TypeError(f"clock: a callable returning seconds, not {type(fn).__name__}")
+        if not isinstance(name, str) or name not in (SIM, WALL):
+            raise ValueError(f"clock name: use {SIM!r} or {WALL!r}")
         self._fn, self.clock_name = fn, name
 
     def __call__(self) -> float:
@@ -34,30 +37,48 @@ def name_of(clock: object) -> str:
     return SIM if getattr(clock, "clock_name", WALL) == SIM else WALL
 
 
+def _number(value: object, what: str) -> float:
+    """``value`` as a float; TypeError for a non-number, ValueError beyond float64's range."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{what}: a number of seconds, not {type(value).__name__}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{what}: beyond float64's range") from None
+
+
 def is_sim_stamp(stamp: float) -> bool:
     """Whether a ROS stamp (s) is sim time rather than wall-clock time (see SIM_STAMP_LIMIT)."""
-    return 0.0 < stamp < SIM_STAMP_LIMIT
+    return 0.0 < _number(stamp, "stamp") < SIM_STAMP_LIMIT
 
 
-def _known(value: object) -> bool:
-    return isinstance(value, int | float) and not math.isnan(value) and value >= 0
+def _known(value: float) -> bool:
+    return math.isfinite(value) and value >= 0
 
 
 def seconds(value: float, clock: str, digits: int | None = 1) -> str:
     """``'89.0 s sim'`` / ``'29.9 s wall'`` (``digits`` None: as short as it goes, for bounds
-    such as ``'600 s wall'``); ``'-'`` for an unknown (NaN, negative) value."""
-    if clock not in (SIM, WALL):
-        raise ValueError(f"clock {clock!r}: use {SIM!r} or {WALL!r}")
-    if not _known(value):
+    such as ``'600 s wall'``); ``'-'`` for an unknown (NaN, infinite, negative) value."""
+    if not isinstance(clock, str) or clock not in (SIM, WALL):
+        raise ValueError(f"clock: use {SIM!r} or {WALL!r}")
+    if digits is not None and (isinstance(digits, bool) or not isinstance(digits, int)):
+        raise TypeError(f"digits: a whole number or None, not {type(digits).__name__}")
+    if digits is not None and not 0 <= digits <= 9:
+        raise ValueError(f"digits {digits}: give 0..9")
+    number = _number(value, "duration")
+    if not _known(number):
         return "-"
-    return f"{value:g} s {clock}" if digits is None else f"{value:.{digits}f} s {clock}"
+    return f"{number:g} s {clock}" if digits is None else f"{number:.{digits}f} s {clock}"
 
 
 def span(ros_seconds: float, wall_seconds: float, sim: bool, digits: int = 1) -> str:
     """A run's or subtask's duration: ``'89.0 s sim (29.9 s wall)'`` under the simulator,
     ``'29.9 s wall'`` otherwise (ROS time is then the wall clock: one figure says it).
     An unknown wall figure (NaN: e.g. a bag from before it was published) is left out."""
+    if not isinstance(sim, bool):
+        raise TypeError(f"sim: True or False, not {type(sim).__name__}")
+    ros, wall = _number(ros_seconds, "ros_seconds"), _number(wall_seconds, "wall_seconds")
     if not sim:
-        return seconds(wall_seconds if _known(wall_seconds) else ros_seconds, WALL, digits)
-    text = seconds(ros_seconds, SIM, digits)
-    return f"{text} ({seconds(wall_seconds, WALL, digits)})" if _known(wall_seconds) else text
+        return seconds(wall if _known(wall) else ros, WALL, digits)
+    text = seconds(ros, SIM, digits)
+    return f"{text} ({seconds(wall, WALL, digits)})" if _known(wall) else text

@@ -225,41 +225,74 @@ def plan_request(args: argparse.Namespace, source: NameSource | None) -> Request
     return req
 
 
+def _field(msg: Any, name: str, kind: type | tuple[type, ...]) -> Any:
+    """``msg.<name>`` if it is of ``kind``; TypeError naming the field otherwise (a message of
+    another type, a malformed double)."""
+    value = getattr(msg, name, _MISSING)
+    if value is _MISSING:
+        raise TypeError(f"{type(msg).__name__} has no field {name!r}")
+    if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+        raise TypeError(f"field {name!r}: {type(value).__name__} where a message has "
+                        f"{getattr(kind, '__name__', kind)}")
+    return value
+
+
+_MISSING = object()
+_NUMBER = (int, float)
+
+
 def describe_status(status: Any) -> str:
     """One line for a ``tms_msg_ts/TaskStatus``: state, done/total, running subtasks, message."""
-    line = f"run {status.run_id}: {status.state} {status.done}/{status.total}"
-    if status.active:
-        line += f" [{', '.join(status.active)}]"
-    if status.message:
-        line += f" - {status.message}"
+    line = (f"run {_field(status, 'run_id', int)}: {_field(status, 'state', str)} "
+            f"{_field(status, 'done', int)}/{_field(status, 'total', int)}")
+    active = _field(status, "active", (list, tuple))
+    if active:
+        if not all(isinstance(a, str) for a in active):
+            raise TypeError("field 'active': labels are strings")
+        line += f" [{', '.join(active)}]"
+    message = _field(status, "message", str)
+    if message:
+        line += f" - {message}"
     return line
 
 
 def _stamp(msg: Any) -> float | None:
     """A message's header stamp in s (None without a header: test doubles, old messages)."""
     stamp = getattr(getattr(msg, "header", None), "stamp", None)
-    return stamp.to_sec() if stamp is not None and hasattr(stamp, "to_sec") else None
+    if stamp is None or not callable(getattr(stamp, "to_sec", None)):
+        return None
+    value = stamp.to_sec()
+    return float(value) if isinstance(value, _NUMBER) and not isinstance(value, bool) else None
 
 
 def describe_event(event: Any, sim_seconds: float | None = None, sim: bool = False) -> str:
     """One line for a ``tms_msg_ts/SubtaskEvent`` that ended a subtask. Its ``duration`` is
     wall-clock time; under the simulator ``sim_seconds`` (from the events' stamps) is shown too."""
-    line = f"  {event.label} {event.event}"
-    if event.event != "started":
+    label, what = _field(event, "label", str), _field(event, "event", str)
+    line = f"  {label} {what}"
+    if what != "started":
+        duration = _field(event, "duration", _NUMBER)
         if sim and sim_seconds is not None:
-            line += f" after {span(sim_seconds, event.duration, True, 2)}"
+            line += f" after {span(sim_seconds, duration, True, 2)}"
         else:
-            line += f" after {seconds(event.duration, WALL, 2)}"
-    if event.message:
-        line += f": {event.message}"
+            line += f" after {seconds(duration, WALL, 2)}"
+    message = _field(event, "message", str)
+    if message:
+        line += f": {message}"
     return line
 
 
 def describe_journal_run(row: Mapping[str, Any]) -> str:
     """One line for a run as the journal holds it (``tms_msg_db/JournalRun`` fields)."""
-    line = f"run {row.get('run_id')}: {row.get('state')}"
-    if row.get("message"):
-        line += f" - {row['message']}"
+    if not isinstance(row, Mapping):
+        raise TypeError(f"row: a journal run (a mapping), not {type(row).__name__}")
+    run_id, state, message = row.get("run_id"), row.get("state", ""), row.get("message", "")
+    if isinstance(run_id, bool) or not isinstance(run_id, int) \
+            or not isinstance(state, str) or not isinstance(message, str):
+        raise TypeError("row: run_id an int, state and message strings (JournalRun)")
+    line = f"run {run_id}: {state}"
+    if message:
+        line += f" - {message}"
     return line + " (from the journal)"
 
 
@@ -320,14 +353,15 @@ class RunTracker:
 
     def on_journal(self, row: Mapping[str, Any]) -> str | None:
         """The line to print for the journal's row of this run, if it says the run ended."""
-        if int(row.get("run_id", 0)) != self.run_id or self.outcome is not None:
+        line = describe_journal_run(row)  # checks the row
+        if row["run_id"] != self.run_id or self.outcome is not None:
             return None
-        state = str(row.get("state", ""))
+        state = row.get("state", "")
         if state not in TERMINAL:
             return None
-        self.outcome, self.reason = state, str(row.get("message", "")) or self._last_failure
+        self.outcome, self.reason = state, row.get("message", "") or self._last_failure
         self.last_state = state
-        return describe_journal_run(row)
+        return line
 
 
 @dataclass(frozen=True)
@@ -359,6 +393,11 @@ class ConnectionWatch:
     """
 
     def __init__(self, run_id: int, first: Look, master_uri: str) -> None:
+        if not isinstance(first, Look):
+            raise TypeError(f"first: a Look, not {type(first).__name__}")
+        if isinstance(run_id, bool) or not isinstance(run_id, int) \
+                or not isinstance(master_uri, str):
+            raise TypeError("run_id: an int; master_uri: a string")
         self.run_id, self.master_uri = run_id, master_uri
         self.master, self.scheduler = first.master, first.scheduler
         self.journal_mode = False
@@ -371,6 +410,9 @@ class ConnectionWatch:
             self.journal_mode = False
 
     def update(self, look: Look) -> Verdict:
+        """What the look means; see :class:`Verdict`."""
+        if not isinstance(look, Look):
+            raise TypeError(f"look: a Look, not {type(look).__name__}")
         v = Verdict()
         if look.master is None:
             if not self._master_away:
@@ -410,6 +452,10 @@ class ConnectionWatch:
 def same_master(seen: tuple[int, str], now: tuple[int, str]) -> bool:
     """Whether two (pid, /run_id) identities are one master: the same pid, and no two different
     run ids (a bare ``rosmaster`` gets its /run_id when roslaunch first starts nodes on it)."""
+    for identity in (seen, now):
+        if not (isinstance(identity, tuple) and len(identity) == 2
+                and isinstance(identity[0], int) and isinstance(identity[1], str)):
+            raise TypeError("a master's identity is a (pid, run_id) pair: (int, str)")
     return seen[0] == now[0] and (not seen[1] or not now[1] or seen[1] == now[1])
 
 

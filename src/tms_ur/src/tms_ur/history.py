@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from typing import Any
 
@@ -45,6 +46,34 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--timeout {args.timeout}: give seconds in (0, 3600]")
 
 
+_RUN_FIELDS = {"run_id": int, "task_id": int, "robot_id": int, "priority": int,
+               "task_name": str, "state": str, "message": str, "request": str,
+               "submitted": str, "started": str, "ended": str, "submitted_stamp": float,
+               "started_stamp": float, "ended_stamp": float}
+_EVENT_FIELDS = {"event": str, "state": str, "label": str, "message": str, "stamp": float}
+
+
+def _checked(record: Any, kinds: dict[str, type], what: str) -> dict[str, Any]:
+    """``record`` if it is a mapping whose known fields have their journal types (floats as
+    finite-or-not float64 numbers); TypeError / ValueError naming the field otherwise."""
+    if not isinstance(record, Mapping):
+        raise TypeError(f"{what}: a mapping of journal fields, not {type(record).__name__}")
+    for name, kind in kinds.items():
+        if name not in record:
+            continue
+        value = record[name]
+        if kind is float:
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if ok and isinstance(value, int) and abs(value) > 2 ** 1023:
+                raise ValueError(f"{what}: field {name!r} is beyond float64's range")
+        else:
+            ok = isinstance(value, kind) and not (kind is int and isinstance(value, bool))
+        if not ok:
+            raise TypeError(f"{what}: field {name!r} must be {kind.__name__}, not "
+                            f"{type(value).__name__}")
+    return dict(record)
+
+
 def _when(iso: str) -> str:
     if not iso:
         return "-"
@@ -65,7 +94,8 @@ def _wall_seconds(start_iso: str, end_iso: str) -> float:
 
 def _sim(run: dict[str, Any]) -> bool:
     """Whether the run's ROS stamps are sim time (a simulator's clock, not the wall clock)."""
-    return is_sim_stamp(float(run.get("submitted_stamp") or run.get("started_stamp") or 0))
+    stamp = run.get("submitted_stamp") or run.get("started_stamp") or 0.0
+    return not math.isnan(stamp) and is_sim_stamp(stamp)
 
 
 def _duration(run: dict[str, Any]) -> str:
@@ -82,17 +112,33 @@ def _duration(run: dict[str, Any]) -> str:
     return "-"
 
 
+def _candidate(c: Any, clock: str) -> str:
+    """One robot of the journalled robot choice (JSON the scheduler wrote), one line."""
+    try:
+        verdict = (f"cost {seconds(c.get('cost', 0), clock)} = "
+                   f"{seconds(c.get('waiting', 0), clock)} waiting + "
+                   f"{seconds(c.get('duration', 0), clock)}, "
+                   f"{float(c.get('path_length', 0)):.2f} m"
+                   if c.get("capable") else f"not capable: {_short(c.get('message', ''))}")
+        return f"{int(c.get('robot_id', 0))} {_short(c.get('name', ''))}: {verdict}"
+    except (AttributeError, TypeError, ValueError, OverflowError):
+        return "(a candidate the journal holds in another form)"
+
+
 def _short(text: str, width: int = MESSAGE_WIDTH) -> str:
     text = " ".join(str(text).split())
     return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def runs_table(runs: Sequence[dict[str, Any]]) -> str:
-    """One line per run: id, submitted, task, robot, state, duration (sim and wall), message."""
+    """One line per run: id, submitted, task, robot, state, duration (sim and wall), message.
+    TypeError / ValueError for a run that is not a journal run."""
+    if not isinstance(runs, Sequence) or isinstance(runs, str | bytes):
+        raise TypeError(f"runs: a sequence of journal runs, not {type(runs).__name__}")
     if not runs:
         return "no runs in the journal match"
     rows = [("run", "submitted", "task", "robot", "state", "took", "message")]
-    for r in runs:
+    for r in (_checked(r, _RUN_FIELDS, "run") for r in runs):
         rows.append((str(r.get("run_id", "")), _when(r.get("submitted", "")),
                      f"{r.get('task_id', '')} {r.get('task_name', '')}".strip(),
                      str(r.get("robot_id", "")), str(r.get("state", "")), _duration(r),
@@ -103,7 +149,12 @@ def runs_table(runs: Sequence[dict[str, Any]]) -> str:
 
 
 def run_details(run: dict[str, Any], events: Sequence[dict[str, Any]]) -> str:
-    """One run: its fields, its request, and every event in order."""
+    """One run: its fields, its request, and every event in order. TypeError / ValueError
+    for a run or an event that is not the journal's."""
+    run = _checked(run, _RUN_FIELDS, "run")
+    if not isinstance(events, Sequence) or isinstance(events, str | bytes):
+        raise TypeError(f"events: a sequence of journal entries, not {type(events).__name__}")
+    events = [_checked(e, _EVENT_FIELDS, "event") for e in events]
     lines = [f"run {run.get('run_id')}: task {run.get('task_id')} {run.get('task_name', '')} "
              f"on robot {run.get('robot_id')}, priority {run.get('priority', 0)}: "
              f"{run.get('state')}" + (f" - {run['message']}" if run.get("message") else ""),
@@ -112,19 +163,14 @@ def run_details(run: dict[str, Any], events: Sequence[dict[str, Any]]) -> str:
              f"{_duration(run)}"]
     try:
         request = json.loads(run.get("request") or "{}")
-    except ValueError:
+    except (ValueError, RecursionError):  # not the JSON the scheduler writes
         request = {}
-    cands = request.get("candidates") or []
-    if cands:
+    cands = request.get("candidates") if isinstance(request, dict) else None
+    if cands and isinstance(cands, list):
         lines.append("  robot selection:")
         clock = SIM if _sim(run) else WALL  # estimates are the robot's time: ROS time
         for c in cands:
-            verdict = (f"cost {seconds(c.get('cost', 0), clock)} = "
-                       f"{seconds(c.get('waiting', 0), clock)} waiting + "
-                       f"{seconds(c.get('duration', 0), clock)}, "
-                       f"{c.get('path_length', 0):.2f} m"
-                       if c.get("capable") else f"not capable: {c.get('message', '')}")
-            lines.append(f"    {c.get('robot_id')} {c.get('name', '')}: {verdict}")
+            lines.append(f"    {_candidate(c, clock)}")
     lines.append("  events:")
     for e in events:
         what = e.get("event") or e.get("state") or ""
