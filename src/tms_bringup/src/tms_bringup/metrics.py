@@ -167,60 +167,122 @@ def _spans(events: Iterable[Any], run_end: float) -> list[SubtaskSpan]:
     return spans
 
 
+def _id(value: object) -> int | None:
+    """An entity id (a plain int, not a bool), else None."""
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
 def _names(world: Mapping[str, Any] | None) -> dict[int, str]:
-    """Entity id -> name: robots, furniture, the person, objects of the world."""
-    names = robot_names(world)
-    if not world:
-        return names
-    for key in ("furniture", "objects"):
-        for f in world.get(key) or []:
-            if isinstance(f, Mapping) and isinstance(f.get("id"), int) and f.get("name"):
-                names[f["id"]] = str(f["name"])
+    """Entity id -> name: robots, furniture, the person, objects of the world (entries that are
+    not ``{"id": int, "name": str}`` are skipped: a report must not fail on an odd world)."""
+    if world is None:
+        return {}
+    if not isinstance(world, Mapping):
+        raise TypeError(f"world: expected the /tms_sim/world dict or None, got "
+                        f"{type(world).__name__}")
+    names: dict[int, str] = {}
+    for key in ("furniture", "objects", "robots"):
+        entries = world.get(key)
+        for f in entries if isinstance(entries, list | tuple) else ():
+            if isinstance(f, Mapping) and _id(f.get("id")) is not None \
+                    and isinstance(f.get("name"), str) and f["name"]:
+                names[f["id"]] = f["name"]
     person = world.get("person")
-    if isinstance(person, Mapping) and isinstance(person.get("id"), int) and person.get("name"):
-        names[person["id"]] = str(person["name"])
+    if isinstance(person, Mapping) and _id(person.get("id")) is not None \
+            and isinstance(person.get("name"), str) and person["name"]:
+        names[person["id"]] = person["name"]
     return names
+
+
+def _real(value: object, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{what}: expected a number, got {type(value).__name__}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{what}: an int of {value.bit_length()} bits is outside float64's "
+                         "range") from None
 
 
 def describe_object(state: Any, world: Mapping[str, Any] | None = None) -> str:
     """Where a simulated object is (an ``ObjectState``): ``'chipstar_red held by person_1 at
-    (6.05, 1.00, 1.00) m'``, ``'... on small_table (6003) at ...'``, ``'... on the floor ...'``."""
+    (6.05, 1.00, 1.00) m'``, ``'... on small_table (6003) at ...'``, ``'... on the floor ...'``.
+    TypeError / ValueError when ``state`` is not an object state (or ``world`` not a dict)."""
+    fields = ("id", "name", "x", "y", "z", "furniture_id", "held_by")
+    if not all(hasattr(state, f) for f in fields):
+        raise TypeError(f"describe_object: state must be an ObjectState ({', '.join(fields)}), "
+                        f"got {type(state).__name__}")
+    if not isinstance(state.name, str) or not isinstance(state.held_by, str):
+        raise TypeError("describe_object: an ObjectState's name and held_by are str")
+    furniture = _id(state.furniture_id)
+    if furniture is None:
+        raise TypeError(f"describe_object: furniture_id must be an int, got "
+                        f"{type(state.furniture_id).__name__}")
+    x, y, z = (_real(getattr(state, k), f"describe_object: {k}") for k in ("x", "y", "z"))
     names = _names(world)
     if state.held_by:
         where = f"held by {state.held_by}"
-    elif state.furniture_id:
-        name = names.get(state.furniture_id)
-        where = f"on {name} ({state.furniture_id})" if name else f"on {state.furniture_id}"
+    elif furniture:
+        name = names.get(furniture)
+        where = f"on {name} ({furniture})" if name else f"on {furniture}"
     else:
-        where = "on the floor" if state.z < 0.1 else "not on any furniture"
-    return f"{state.name} {where} at ({state.x:.2f}, {state.y:.2f}, {state.z:.2f}) m"
+        where = "on the floor" if z < 0.1 else "not on any furniture"
+    return f"{state.name} {where} at ({x:.2f}, {y:.2f}, {z:.2f}) m"
+
+
+def _states_at(objects: Sequence[tuple[float, Mapping[int, Any]]], t: float
+               ) -> Mapping[int, Any] | None:
+    """The object states of the first message at or after ``t`` (else the last one)."""
+    if isinstance(objects, str | bytes) or not isinstance(objects, Sequence):
+        raise TypeError(f"objects: expected a list of (stamp, {{id: ObjectState}}), got "
+                        f"{type(objects).__name__}")
+    stamps = []
+    for item in objects:
+        if not (isinstance(item, tuple | list) and len(item) == 2
+                and isinstance(item[1], Mapping)):
+            raise TypeError("objects: each item must be (stamp, {id: ObjectState})")
+        stamps.append(_real(item[0], "objects: a stamp"))
+    if not stamps:
+        return None
+    i = bisect.bisect_left(stamps, t - 1e-6)
+    return objects[i][1] if i < len(objects) else objects[-1][1]
 
 
 def object_end(object_id: int, t: float, objects: Sequence[tuple[float, Mapping[int, Any]]],
                db_writes: Iterable[Any] = (), world: Mapping[str, Any] | None = None) -> str:
     """Where object ``object_id`` was when a run ended at ``t``: the simulator's first object
     states at or after ``t`` (else its last ones), else the last DB write of the object until
-    ``t`` + 1 s; '' when neither says. ``objects`` must be sorted by stamp."""
+    ``t`` + 1 s; '' when neither says (or ``object_id`` is 0). ``objects`` must be sorted by
+    stamp, ``db_writes`` (``DbWrite``: stamp, records) too. TypeError / ValueError for
+    arguments of another kind."""
+    if _id(object_id) is None:
+        raise TypeError(f"object_end: object_id must be an int, got {type(object_id).__name__}")
+    t = _real(t, "object_end: t")
+    seen = _states_at(objects, t)
     if not object_id:
         return ""
-    if objects:
-        i = bisect.bisect_left(objects, t - 1e-6, key=lambda item: item[0])
-        _, seen = objects[i] if i < len(objects) else objects[-1]
-        if object_id in seen:
-            return describe_object(seen[object_id], world)
+    if seen is not None and object_id in seen:
+        return describe_object(seen[object_id], world)
+    if isinstance(db_writes, str | bytes | Mapping) or not isinstance(db_writes, Iterable):
+        raise TypeError(f"object_end: db_writes must be a list of DbWrite, got "
+                        f"{type(db_writes).__name__}")
     last = None
     for w in db_writes:
-        if w.stamp > t + _DB_LAG:
+        records = getattr(w, "records", None)
+        if not hasattr(w, "stamp") or not isinstance(records, list | tuple):
+            raise TypeError("object_end: db_writes must hold DbWrite records (stamp, records)")
+        if _real(w.stamp, "object_end: a DB write's stamp") > t + _DB_LAG:
             break
-        for rec in w.records:
-            if rec.get("id") == object_id:
+        for rec in records:
+            if isinstance(rec, Mapping) and _id(rec.get("id")) == object_id:
                 last = rec
     if last is None:
         return ""
     names = _names(world)
-    name = last.get("name") or names.get(object_id) or str(object_id)
-    place = int(last.get("place") or 0)
-    code = int(last.get("state") or 0)
+    name = last.get("name") if isinstance(last.get("name"), str) and last.get("name") else (
+        names.get(object_id) or str(object_id))
+    place = _id(last.get("place")) or 0
+    code = _id(last.get("state")) or 0
     state = {1: "present", 2: "grasped"}.get(code, f"state {code}")
     where = f"{names[place]} ({place})" if place in names else str(place)
     return f"{name}: {state}, place {where} (DB)"

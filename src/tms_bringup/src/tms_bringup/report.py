@@ -62,23 +62,39 @@ details>summary{cursor:pointer;color:#345}table.summary td,table.summary th{font
 _FOLLOW = "follow/"  # frame_id prefix of the camera that follows a robot (tms_sim)
 
 
+def _known(value: float | None) -> float | None:
+    """``value`` as a finite float, or None (unknown, NaN, infinite, beyond float64)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        if value is None:
+            return None
+        raise TypeError(f"expected a number or None, got {type(value).__name__}")
+    try:
+        value = float(value)
+    except OverflowError:
+        return None
+    return value if math.isfinite(value) else None
+
+
 def fmt_seconds(value: float | None, clock: str = "") -> str:
     """A duration as the report prints it: ``'11.55 s sim'`` / ``'3.80 s wall'`` with its
     ``clock`` ('sim' or 'wall'; ``'11.55 s'`` without), '—' when unknown."""
-    if value is None or not math.isfinite(value):
+    if clock not in ("", "sim", "wall"):
+        raise ValueError(f"fmt_seconds: clock {clock!r}: use 'sim', 'wall' or ''")
+    known = _known(value)
+    if known is None:
         return "—"
-    return f"{value:.2f} s" + (f" {clock}" if clock else "")
+    return f"{known:.2f} s" + (f" {clock}" if clock else "")
 
 
 def _num(value: float | None, digits: int = 2) -> str:
-    return "—" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+    known = _known(value)
+    return "—" if known is None else f"{known:.{digits}f}"
 
 
 def fmt_metres(value: float | None) -> str:
     """A length as the report prints it: ``'2.15 m'`` ('—' when unknown)."""
-    if value is None or not math.isfinite(value):
-        return "—"
-    return f"{value:.2f} m"
+    known = _known(value)
+    return "—" if known is None else f"{known:.2f} m"
 
 
 def _e(text: object) -> str:
@@ -325,6 +341,14 @@ class Frame:
     file: str = ""
 
 
+def _check(bag: object, run: object = None) -> None:
+    if not isinstance(bag, BagRun):
+        raise TypeError(f"bag: expected a BagRun (tms_bringup.bagdata.read_bag), got "
+                        f"{type(bag).__name__}")
+    if run is not None and not isinstance(run, RunSummary):
+        raise TypeError(f"run: expected a RunSummary, got {type(run).__name__}")
+
+
 def _pick_snapshot(shots: Sequence[Snapshot], robot: str) -> Snapshot | None:
     """Of the frames sharing a stamp: the one that follows ``robot``, else one of a fixed camera
     (never one that follows another robot)."""
@@ -334,7 +358,9 @@ def _pick_snapshot(shots: Sequence[Snapshot], robot: str) -> Snapshot | None:
 
 def run_frames(bag: BagRun, run: RunSummary) -> list[Frame]:
     """The run's snapshots in stamp order, each with the events that share its stamp: the frame
-    of the camera that follows the run's robot where there is one (see :func:`_pick_snapshot`)."""
+    of the camera that follows the run's robot where there is one (see :func:`_pick_snapshot`).
+    TypeError unless ``bag`` is a BagRun and ``run`` a RunSummary."""
+    _check(bag, run)
     shots = sorted(bag.snapshots, key=lambda s: s.stamp)
     stamps = [s.stamp for s in shots]
     groups: dict[float, list[str]] = {}
@@ -516,7 +542,9 @@ def _run_table(bag: BagRun, run: RunSummary, anchor: str) -> list[str]:
 
 
 def summary_rows(bag: BagRun) -> list[RunSummary]:
-    """Every run of the bag, with its object's end (see metrics.run_summaries)."""
+    """Every run of the bag, with its object's end (see metrics.run_summaries). TypeError
+    unless ``bag`` is a BagRun (``read_bag``)."""
+    _check(bag)
     return run_summaries(bag.statuses, bag.events, bag.vicon, bag.world, until=bag.end,
                          requests=bag.request_events, objects=bag.objects,
                          db_writes=bag.db_writes)

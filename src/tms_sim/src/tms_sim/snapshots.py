@@ -16,6 +16,12 @@ class SnapshotQueue:
     frame; a key is never taken twice."""
 
     def __init__(self, remember: int = 10000) -> None:
+        """``remember``: how many keys (1..10**7) are kept to refuse a second frame."""
+        if isinstance(remember, bool) or not isinstance(remember, int):
+            raise TypeError(f"SnapshotQueue: remember must be an int, got "
+                            f"{type(remember).__name__}")
+        if not 1 <= remember <= 10**7:
+            raise ValueError(f"SnapshotQueue: remember {remember} must lie in 1..10**7")
         self._pending: deque[Hashable] = deque()
         self._seen: deque[Hashable] = deque(maxlen=remember)
         self._seen_set: set[Hashable] = set()
@@ -36,7 +42,13 @@ class SnapshotQueue:
             return True
 
     def take(self, timeout: float) -> Hashable | None:
-        """The oldest waiting key, or None after ``timeout`` s or once closed and empty."""
+        """The oldest waiting key, or None after ``timeout`` s (0..1e6) or once closed and
+        empty."""
+        if isinstance(timeout, bool) or not isinstance(timeout, int | float):
+            raise TypeError(f"SnapshotQueue.take: timeout must be a number of seconds, got "
+                            f"{type(timeout).__name__}")
+        if not 0 <= timeout <= 1e6:  # also NaN; a wait must have a bound
+            raise ValueError("SnapshotQueue.take: timeout must lie in 0..1e6 s")
         with self._cond:
             if not self._pending and not self._closed:
                 self._cond.wait(timeout)
