@@ -32,8 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rosrun tms_sim render",
         description="Write one frame of the simulated room (service /tms_sim/render) as a PNG.")
     p.add_argument("--camera", default="overview",
-                   help="camera name: overview (default) or one of the world file's (an "
-                        "unknown name is refused with the list of known ones)")
+                   help="camera name: overview (default), one of the world file's, or "
+                        "follow/<robot> (a view that follows the robot); an unknown name is "
+                        "refused with the list of known ones")
     p.add_argument("--width", type=int, default=0, help="pixels (0: the camera's own size)")
     p.add_argument("--height", type=int, default=0, help="pixels (0: the camera's own size)")
     p.add_argument("-o", "--output", default="",
