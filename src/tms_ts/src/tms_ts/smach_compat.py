@@ -26,7 +26,16 @@ Known defects of smach 2.5.0 that remain (read from its source)
     * ``CBInterface`` (``@smach.cb_interface``) drops ``io_keys`` (the result of ``set.union`` is
       discarded); declare such keys as both ``input_keys`` and ``output_keys``.
     * The default loggers ``print`` every transition to stdout; route them with
-      :func:`route_smach_logs_to_rospy` or :func:`route_smach_logs_to_logging`.
+      :func:`route_smach_logs_to_rospy` (info chatter as debug) or
+      :func:`route_smach_logs_to_logging`.
+
+A defect of rospy (Debian's noetic) handled here
+    * Every ``rospy.loginfo``/``logwarn``/``logerr`` looks up the parameter
+      ``/rosout_disable_topics_generation`` with ``get_param_cached``, which caches nothing
+      while the parameter is unset (ros/ros_comm#2337): each log line is an XML-RPC round trip
+      to the master, ~1 ms here and a load on the master. :func:`cache_rosout_flag` (applied by
+      :func:`route_smach_logs_to_rospy` once the node is initialised) puts its default in the
+      cache; the subscription the first lookup made keeps the cache current if it is set later.
     * The wheel installs a stray top-level package named ``tests`` into site-packages, so a
       project's own ``tests/`` directory must not be imported as a package called ``tests``.
 """
@@ -42,22 +51,57 @@ if not hasattr(threading.Thread, "isAlive"):
 
 import smach  # noqa: E402
 
-__all__ = ["smach", "route_smach_logs_to_rospy", "route_smach_logs_to_logging",
-           "empty_concurrences"]
+__all__ = ["smach", "cache_rosout_flag", "route_smach_logs_to_rospy",
+           "route_smach_logs_to_logging", "empty_concurrences"]
+
+ROSOUT_FLAG = "/rosout_disable_topics_generation"
 
 
-def route_smach_logs_to_rospy(info_as_debug: bool = False) -> None:
-    """Send smach's log calls to rospy (``/rosout``).
+def route_smach_logs_to_rospy(info_as_debug: bool = True) -> None:
+    """Send smach's log calls to rospy (``/rosout``): warnings and errors as they are, its
+    per-transition info chatter ("State machine transitioning ...") as debug.
 
-    ``info_as_debug=True`` demotes smach's per-transition info chatter to debug. Use it where
-    speed matters: measured here, info-level routing costs about 1 ms per StateMachine transition
-    (a ``/rosout`` message and a console line each), against ~0.05 ms for a whole pooled
-    ServiceState call with it demoted.
+    A run's subtask events already say every start and end, and at info each transition cost
+    ~1 ms (a ``/rosout`` message, a console line and, unless :func:`cache_rosout_flag` ran, a
+    master lookup), against ~0.05 ms for a whole pooled ServiceState call. ``info_as_debug=False``
+    keeps smach's info lines at info. Called after ``rospy.init_node``, this also applies
+    :func:`cache_rosout_flag`.
     """
     import rospy  # lazy: this module stays importable without ROS
 
-    info = rospy.logdebug if info_as_debug else rospy.loginfo
-    smach.set_loggers(info, rospy.logwarn, rospy.logdebug, rospy.logerr)
+    # rospy.logX(text) is logging.getLogger("rosout").X(text) plus a logger lookup under the
+    # logging module's lock a call; smach logs a few lines a transition, so they go straight
+    # to rospy's logger (same records, handlers and /rosout; a dropped debug line costs ~0.3 us)
+    log = logging.getLogger("rosout")
+    info = log.debug if info_as_debug else log.info
+    smach.set_loggers(info, log.warning, log.debug, log.error)
+    if rospy.core.is_initialized():
+        cache_rosout_flag()
+
+
+def cache_rosout_flag() -> bool:
+    """Make rospy's log calls stop asking the master for ``/rosout_disable_topics_generation``
+    (see the module docstring). Needs an initialised node; returns True if the cache was
+    filled here, False if it already held a value. A master that cannot be asked leaves the
+    cache as it was (rospy asks again at the next log line, as it would anyway)."""
+    import rospy
+    from rospy.impl import paramserver
+
+    try:
+        rospy.get_param_cached(ROSOUT_FLAG)  # subscribes: later changes reach the cache
+        return False  # set on the master: cached by rospy itself
+    except KeyError:
+        pass  # unset: the cache holds rospy's "subscribed, no value" marker, an empty dict
+    except Exception:  # noqa: BLE001 - master unreachable: nothing to cache
+        return False
+    cache = paramserver.get_param_server_cache()
+    with cache.lock:  # a paramUpdate that arrived meanwhile has a real value: keep it
+        tree = cache.d
+        name = ROSOUT_FLAG.strip("/")
+        if isinstance(tree, dict) and tree.get(name) == {}:
+            tree[name] = False  # rospy's default for the unset parameter
+            return True
+    return False
 
 
 def route_smach_logs_to_logging(logger: logging.Logger | None = None) -> None:
