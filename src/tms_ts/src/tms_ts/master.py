@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -14,10 +16,22 @@ from tms_ts import clocks, journal, rpn, selection
 from tms_ts.executor import Executor
 from tms_ts.journal import JournalWriter
 from tms_ts.prepare import PreparedTask, RequestError, field_of, prepare
-from tms_ts.scheduler import FINAL_STATES, RUNNING, Run, Scheduler
+from tms_ts.scheduler import ABORTED, FINAL_STATES, RUNNING, Run, Scheduler
 from tms_ts.validate import check_ts_req, request_robot_id
 
 _log = logging.getLogger("tms_ts.master")
+
+# A run whose robot was named is estimated (for later choices) once it has been queued or
+# running this long (s): a shorter run is over before a choice could wait for it, and its
+# estimate does not compete with its first subtask for robot planning.
+ESTIMATE_DELAY = 0.1
+# After an estimate failed slowly (robot planning away or not answering: the estimator waited
+# ~estimate_call_timeout), the runs due in the next this many seconds get none (later choices
+# count them as 0 s) instead of each polling the master for the whole wait again.
+ESTIMATE_BACKOFF = 10.0
+ESTIMATE_SLOW = 1.0  # s: a failure that took longer is taken for robot planning being away
+# the outcome of a run the scheduler was executing when it shut down
+SHUT_DOWN = "task scheduler shut down"
 
 
 class Lookup(Protocol):
@@ -84,6 +98,68 @@ def _instant(run: Run) -> dict[str, Any]:
     return {"stamp": float(ros), "time": journal.iso_of(wall)}
 
 
+class _LaterEstimates:
+    """One thread estimating, in acceptance order, the runs whose robot was named.
+
+    (A thread a run meant, with robot planning away, a thread per request polling the master
+    for ``tms_rp/estimate`` for its whole wait: a load on the scheduler, on every run, and on
+    the master.) A run that has ended by its turn is skipped, and so is every run for
+    ``backoff`` s after an estimate failed slowly. ``estimate(run)`` returns whether it got one.
+    """
+
+    def __init__(self, estimate: Callable[[Run], bool], delay: float = ESTIMATE_DELAY,
+                 backoff: float = ESTIMATE_BACKOFF) -> None:
+        self._estimate, self._delay, self._backoff = estimate, delay, backoff
+        self._skip_until = 0.0
+        self._queue: deque[tuple[float, Run]] = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def add(self, run: Run) -> None:
+        with self._cond:
+            if self._closed:
+                return
+            self._queue.append((time.monotonic() + self._delay, run))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name="tms_ts_estimates",
+                                                daemon=True)
+                self._thread.start()
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._queue.clear()
+            self._cond.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._closed:
+                    if self._queue:
+                        left = self._queue[0][0] - time.monotonic()
+                        if left <= 0:
+                            break
+                        self._cond.wait(left)
+                    else:
+                        self._cond.wait()
+                if self._closed:
+                    return
+                _, run = self._queue.popleft()
+            if run.state in FINAL_STATES or time.monotonic() < self._skip_until:
+                continue
+            started = time.monotonic()
+            try:
+                ok = self._estimate(run)
+            except Exception:  # noqa: BLE001 - only that run's estimate is missing
+                _log.exception("run %s: estimate failed", run.run_id)
+                ok = False
+            now = time.monotonic()
+            if not ok and now - started >= ESTIMATE_SLOW:
+                self._skip_until = now + self._backoff
+
+
 class TaskMaster:
     """Accepts requests, runs them through the scheduler and executor, journals everything."""
 
@@ -100,6 +176,9 @@ class TaskMaster:
         self.estimate_timeout = estimate_timeout
         self.journal = JournalWriter(self._journal_sink) if journal_store else None
         self._journal_store = journal_store
+        self._later = _LaterEstimates(self._estimate_now)
+        # run id -> (state, message) of the end journalled at shutdown, ahead of the run's own
+        self._ended_early: dict[int, tuple[str, str]] = {}
         self.scheduler = Scheduler(executor, self._changed, clock=self.clock)
         executor.reporter = _JournalingReporter(executor.reporter, self.subtask_event)
 
@@ -150,21 +229,24 @@ class TaskMaster:
             timeout=self.estimate_timeout)
 
     def _estimate_later(self, run: Run) -> None:
-        """A run whose robot was named still needs an estimate, for later choices."""
+        """A run whose robot was named still needs an estimate, for later choices: soon, from
+        one background thread (see :class:`_LaterEstimates`)."""
+        self._later.add(run)
+
+    def _estimate_now(self, run: Run) -> bool:
         task: PreparedTask = run.payload
-
-        def work() -> None:
-            subtasks = [(leaf.subtask_id, [float(a) for a in leaf.args])
-                        for leaf in rpn.leaves(task.tree)]
-            try:
-                est = self.estimator(task.robot_id, subtasks)
-            except Exception as exc:  # noqa: BLE001 - only the estimate is missing
-                _log.debug("run %s: no estimate: %s", run.run_id, exc)
-                return
-            if est.ok:
-                run.estimate = selection.task_duration(task.tree, est)
-
-        threading.Thread(target=work, name=f"tms_ts_estimate_{run.run_id}", daemon=True).start()
+        subtasks = [(leaf.subtask_id, [float(a) for a in leaf.args])
+                    for leaf in rpn.leaves(task.tree)]
+        try:
+            est = self.estimator(task.robot_id, subtasks)
+        except Exception as exc:  # noqa: BLE001 - only the estimate is missing
+            _log.debug("run %s: no estimate: %s", run.run_id, exc)
+            return False
+        if est.ok:
+            run.estimate = selection.task_duration(task.tree, est)
+        else:
+            _log.debug("run %s: no estimate: %s", run.run_id, est.message)
+        return bool(est.ok)
 
     # -- cancel ---------------------------------------------------------------------------------
 
@@ -235,6 +317,9 @@ class TaskMaster:
     def _changed(self, run: Run) -> None:
         """Scheduler callback: queued, running or a final state."""
         self.reporter.changed(run)
+        if self._ended_early and run.state in FINAL_STATES and \
+                self._ended_early.pop(run.run_id, None) == (run.state, run.message):
+            return  # journalled at shutdown, before its robot was stopped (see shutdown)
         at = _instant(run)  # the journal's started/ended: the status's and message's instants
         self._journal_event(run, run.state, run.message or run.state, state=run.state, **at)
         if run.state in FINAL_STATES and self.journal is not None:
@@ -296,11 +381,15 @@ class TaskMaster:
 
     def shutdown(self, timeout: float = 5.0) -> None:
         """Stop serving: queued runs stay queued in the journal (they continue after a
-        restart); running runs are preempted and their robots stopped."""
+        restart); running runs end aborted ("task scheduler shut down"), their ends journalled
+        first, then they are preempted and their robots stopped."""
         queued = self.scheduler.close()
+        self._later.close()
         running = self.scheduler.active()
         for run in running:
-            run.abort_reason = "task scheduler shut down"
+            run.abort_reason = SHUT_DOWN
+        self._journal_ends_now(running)
+        for run in running:
             self.cancel(run.run_id)
         for run in running:
             run.done.wait(timeout)
@@ -310,3 +399,22 @@ class TaskMaster:
         if self.journal is not None:
             self.journal.close(timeout=2.0)
 
+    def _journal_ends_now(self, runs: list[Run]) -> None:
+        """Journal, at once, the end of each run whose state machine still executes: aborted,
+        with its ``abort_reason``, at this instant (its status will carry the same). Its own end
+        comes only after its robot is stopped, up to ~rp_timeout later with robot planning
+        shutting down too, and by then a DB signalled with this node (a Ctrl-C of a launch) may
+        have stopped serving (it waits ~0.5 s for writes, see tms_db.grace). A run that is not
+        executing is left to journal its end itself: its outcome may be taken already."""
+        if self.journal is None:
+            return
+        ros, wall = self.clock(), time.time()
+        at = {"stamp": float(ros), "time": journal.iso_of(wall)}
+        for run in runs:
+            if not self.executor.executing(run.run_id):
+                continue
+            run.ended_at, run.ended_wall = ros, wall  # kept by the scheduler: one instant
+            self._ended_early[run.run_id] = (ABORTED, run.abort_reason)
+            self._journal_event(run, ABORTED, run.abort_reason, state=ABORTED, **at)
+            self.journal.add(self._entry("run", run, state=ABORTED, message=run.abort_reason,
+                                         **at))
