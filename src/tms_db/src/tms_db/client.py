@@ -58,7 +58,10 @@ def to_msg(record: dict[str, Any]) -> Tmsdb:
     unknown = sorted(set(record) - set(FIELDS))
     if unknown:
         raise DbError(f"unknown Tmsdb field(s) {', '.join(unknown)}")
-    return Tmsdb(**record)
+    msg = Tmsdb()  # the defaults, then the given fields: faster than genpy's keywords
+    for name, value in record.items():
+        setattr(msg, name, value)
+    return msg
 
 
 def remote_message(exc: Exception) -> str | None:
@@ -81,7 +84,13 @@ def remote_message(exc: Exception) -> str | None:
 
 
 class _Watchdog:
-    """One thread that runs ``on_expiry`` when an armed deadline passes (bounds a blocked call)."""
+    """One thread that runs ``on_expiry`` when an armed deadline passes (bounds a blocked call).
+
+    The thread sleeps until the deadline armed last, also once it is disarmed: a call armed
+    meanwhile has a later deadline, which the thread finds when it wakes, so arming wakes it
+    only when it sleeps without a deadline (a wake-up a call would cost every DB call a thread
+    switch).
+    """
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
@@ -89,6 +98,7 @@ class _Watchdog:
         self._on_expiry: Any = None
         self._fired = False
         self._thread: threading.Thread | None = None
+        self._wake_at: float | None = None  # when the thread's wait ends (None: never)
 
     def arm(self, timeout: float, on_expiry: Any) -> None:
         with self._cond:
@@ -99,7 +109,8 @@ class _Watchdog:
             self._deadline = time.monotonic() + timeout
             self._on_expiry = on_expiry
             self._fired = False
-            self._cond.notify()
+            if self._wake_at is None or self._deadline < self._wake_at:
+                self._cond.notify()
 
     def disarm(self) -> bool:
         """Stop watching; True if the deadline had passed (``on_expiry`` ran)."""
@@ -111,12 +122,12 @@ class _Watchdog:
     def _run(self) -> None:
         with self._cond:
             while True:
-                if self._deadline is None:
-                    self._cond.wait()
-                    continue
-                remaining = self._deadline - time.monotonic()
-                if remaining > 0:
-                    self._cond.wait(remaining)
+                now = time.monotonic()
+                if self._deadline is None or self._deadline > now:
+                    # disarmed: on until the last deadline (or for ever once that has passed)
+                    target = self._deadline if self._deadline is not None else self._wake_at
+                    self._wake_at = target if target is not None and target > now else None
+                    self._cond.wait(None if self._wake_at is None else self._wake_at - now)
                     continue
                 self._fired = True
                 self._deadline = None
@@ -268,10 +279,15 @@ class DbClient:
 
 def entry_to_msg(entry: dict[str, Any]) -> JournalEntry:
     """A journal entry dict (JournalEntry field names; missing = default) as a message."""
-    unknown = sorted(str(k) for k in set(entry) - set(ENTRY_FIELDS))
+    unknown = sorted(str(k) for k in entry.keys() - ENTRY_FIELDS.keys())
     if unknown:
         raise DbError(f"unknown JournalEntry field(s) {', '.join(unknown)}")
-    return JournalEntry(**entry)
+    # the defaults, then the given fields: a fifth of genpy's keyword constructor's time (the
+    # scheduler journals two entries a subtask)
+    msg = JournalEntry()
+    for name, value in entry.items():
+        setattr(msg, name, value)
+    return msg
 
 
 def entry_to_dict(msg: JournalEntry) -> dict[str, Any]:
@@ -309,13 +325,17 @@ class JournalClient:
         self._write = _Channel(write_service, JournalWrite, timeout, call_timeout)
         self._read = _Channel(read_service, JournalRead, timeout, call_timeout)
 
-    def write(self, entries: list[dict[str, Any]]) -> None:
+    def write(self, entries: list[dict[str, Any]], check: bool = True) -> None:
         """Store a batch of entries (dicts of JournalEntry fields) atomically.
 
         Raises DbError (naming entry index, run and field) if the batch is invalid or rejected,
         DbUnavailable if the service cannot be reached, times out or reports a database fault.
+        ``check=False`` leaves the checks to the node (its rejection names the entry just the
+        same): for a writer whose entries are its own, made from checked data, that sends many
+        of them (the task scheduler's journal: the client-side check is ~80 us an entry).
         """
-        checked = check_entries(entries)  # the same checks as the node's, before sending
+        # the same checks as the node's, before sending
+        checked = check_entries(entries) if check else entries
         request = JournalWriteRequest(entries=[entry_to_msg(e) for e in checked])
         response = self._write.call(request, "journal entries")
         if response.result != 1:

@@ -3,7 +3,8 @@ and the recovery of runs after a restart. ROS-free.
 
 Entries are dicts with the fields of ``tms_msg_db/JournalEntry``. :class:`JournalWriter` keeps
 them in memory and a background thread hands them to ``sink(batch)`` (the DB's
-``tms_db/journal_write``) in the order they were made. When the DB is not there the batch stays
+``tms_db/journal_write``) in the order they were made, in batches gathered for up to
+:data:`COALESCE` s (entries reach the DB that much later). When the DB is not there the batch stays
 and is retried with backoff, so a DB restart loses nothing; a batch the DB rejects is retried
 entry by entry, so one bad entry is logged and skipped while the others are stored.
 """
@@ -23,6 +24,9 @@ _log = logging.getLogger("tms_ts.journal")
 RESTARTED = "scheduler restarted"
 # entries handed to the DB in one call
 BATCH = 200
+# how long the writer lets entries gather before a call (s): a run makes two entries a subtask,
+# and one DB call each would cost the scheduler and the DB more than the subtask itself
+COALESCE = 0.02
 # backoff while the DB is unreachable (s)
 RETRY_FIRST, RETRY_MAX = 0.1, 2.0
 # entries kept in memory while the DB is away before each new one is also logged as a warning
@@ -88,12 +92,20 @@ class JournalWriter:
         self._thread.start()
 
     def add(self, entry: dict) -> None:
-        entry.setdefault("time", now_iso())
+        """Queue ``entry``; without a ``time`` it is stamped now (the text is made later, by
+        the writer: formatting it costs the run's thread more than the rest of an entry)."""
+        if "time" not in entry:
+            entry["time"] = time.time()
         with self._cond:
             self._queue.append(entry)
-            if len(self._queue) >= WARN_BACKLOG:
-                _log.warning("journal: %d entries waiting for the database", len(self._queue))
-            self._cond.notify()
+            n = len(self._queue)
+            if n >= WARN_BACKLOG:
+                _log.warning("journal: %d entries waiting for the database", n)
+            if n == 1 or n == BATCH:
+                # wake the writer only when it waits for a first entry or a batch is full (a
+                # wake-up an entry would take the interpreter from the run twice a subtask);
+                # all waiters, so that a flush() waiting on the same condition cannot take it
+                self._cond.notify_all()
 
     def backlog(self) -> int:
         with self._cond:
@@ -130,9 +142,21 @@ class JournalWriter:
                     self._cond.wait()
                 if self._closed and not self._queue:
                     return
+                if not self._closed and len(self._queue) < BATCH:
+                    # let a batch gather: one DB call for many entries, not one an entry
+                    end = time.monotonic() + COALESCE
+                    while not self._closed and len(self._queue) < BATCH:
+                        left = end - time.monotonic()
+                        if left <= 0:
+                            break
+                        self._cond.wait(left)
                 batch = [self._queue.popleft() for _ in range(min(BATCH, len(self._queue)))]
                 self._inflight = len(batch)
             try:
+                for entry in batch:
+                    if isinstance(entry["time"], float):  # stamped by add(): the ISO text
+                        entry["time"] = datetime.fromtimestamp(entry["time"], UTC).isoformat(
+                            timespec="microseconds")
                 self._store(batch)
                 delay = RETRY_FIRST
             except Unavailable as exc:

@@ -124,7 +124,9 @@ class RosJournal:
 
     def write(self, entries: list[dict]) -> None:
         try:
-            self.client.write(entries)
+            # the entries are the scheduler's own, made from checked requests and runs; the DB
+            # node checks each on arrival and names a bad one (the writer then skips it alone)
+            self.client.write(entries, check=False)
         except DbUnavailable as exc:
             raise journal.Unavailable(str(exc)) from None
         except DbError as exc:
