@@ -9,6 +9,7 @@ import logging
 import re
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
@@ -78,6 +79,62 @@ class RunObserver:
         self.reporter.status(self.run, RUNNING, active, done, self.total, text)
 
 
+class _ScriptSaver:
+    """One thread that emits, saves and reports each run's script, off the run's thread.
+
+    Code generation and a file write are ~0.5 ms of a request's ~4 ms to its first rp_cmd; the
+    run starts without waiting for them. :meth:`save` returns an Event set once the script is
+    saved (or failed); the executor waits for it, bounded, before a run's outcome, so the file is
+    there by the run's final status.
+    """
+
+    def __init__(self, work: Callable[[Run, PreparedTask], None]) -> None:
+        self._work = work
+        self._queue: deque[tuple[Run, PreparedTask, threading.Event]] = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def save(self, run: Run, task: PreparedTask) -> threading.Event:
+        done = threading.Event()
+        with self._cond:
+            closed = self._closed
+            if not closed:
+                self._queue.append((run, task, done))
+                if self._thread is None:
+                    self._thread = threading.Thread(target=self._loop, name="tms_ts_scripts",
+                                                    daemon=True)
+                    self._thread.start()
+                self._cond.notify()
+        if closed:  # shutting down: saved here, at once
+            self._do(run, task, done)
+        return done
+
+    def close(self) -> None:
+        """Save what is queued, then stop the thread (it is a daemon: never waited for)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait()
+                if not self._queue:
+                    return
+                run, task, done = self._queue.popleft()
+            self._do(run, task, done)
+
+    def _do(self, run: Run, task: PreparedTask, done: threading.Event) -> None:
+        try:
+            self._work(run, task)
+        except Exception:  # noqa: BLE001 - a script that cannot be made must not stop runs
+            _log.exception("run %s: saving its script failed", run.run_id)
+        finally:
+            done.set()
+
+
 class Executor:
     """Callable given to the :class:`~tms_ts.scheduler.Scheduler` to execute each run.
 
@@ -103,6 +160,7 @@ class Executor:
         self.introspector = introspector
         self.clock = clock  # a tms_ts.clocks.NamedClock says whether it is sim time
         self.monitor = DeadlineMonitor(clock, self._overrun)
+        self._scripts = _ScriptSaver(self._save_script)
         self._lock = threading.Lock()
         self._live: dict[int, tuple[Run, Any, dict[str, Any], RunObserver]] = {}
 
@@ -135,8 +193,9 @@ class Executor:
                                 wait_timeout=self.wait_timeout, call_timeout=self.call_timeout)
         self.timing.open_run(run.run_id, machine.total)
         states = leaf_states(machine.sm)
+        saved: threading.Event | None = None
         try:
-            self._save_script(run, task)
+            saved = self._scripts.save(run, task)
             run.handle = machine.sm
             if run.cancel_requested:
                 return PREEMPTED, "cancelled before it started"
@@ -181,6 +240,9 @@ class Executor:
             with self._lock:
                 self._live.pop(run.run_id, None)
             self.timing.close_run(run.run_id)
+            if saved is not None and not saved.wait(self.judge_timeout):
+                _log.warning("run %s: its script was not saved within %g s wall", run.run_id,
+                             self.judge_timeout)
 
     def _stop(self, run: Run, reason: str) -> None:
         if self.stop_robot is None:
@@ -231,6 +293,14 @@ class Executor:
 
     def close(self) -> None:
         self.monitor.close()
+        self._scripts.close()
+
+    def executing(self, run_id: int) -> bool:
+        """True while the run's state machine executes: its outcome is not taken yet, so an
+        ``abort_reason`` set before this call is the outcome's message (the executor reads it
+        only after the machine has returned)."""
+        with self._lock:
+            return run_id in self._live
 
     def _save_script(self, run: Run, task: PreparedTask) -> None:
         text = emitter.emit(task.tree, task.robot_id, task.names, task_id=task.task_id,
@@ -239,8 +309,11 @@ class Executor:
         path = self.script_path(run)
         if path is not None:
             try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(text)
+                try:
+                    path.write_text(text)
+                except FileNotFoundError:  # the first run's directory (one syscall less a run)
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_text(text)
             except OSError as exc:  # a full disk must not stop the robot; say so
                 _log.warning("run %s: cannot save script to %s: %s", run.run_id, path, exc)
                 path = None
