@@ -67,6 +67,17 @@ MAX_IDLE_PER_SERVICE = 16
 
 _INT_TYPES = frozenset(
     ("int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "byte", "char"))
+# response class -> (an integer ``result`` field?, a string ``message`` field?), worked out once
+_RESULT_FIELDS: dict[type, tuple[bool, bool]] = {}
+
+
+def _result_fields(resp_cls: type) -> tuple[bool, bool]:
+    got = _RESULT_FIELDS.get(resp_cls)
+    if got is None:
+        types = dict(zip(resp_cls.__slots__, resp_cls._slot_types, strict=True))
+        got = (types.get("result") in _INT_TYPES, types.get("message") == "string")
+        _RESULT_FIELDS[resp_cls] = got
+    return got
 
 
 class SubtaskObserver(Protocol):
@@ -434,9 +445,12 @@ class ServiceState(smach.State):
         else:
             self._request_cb_input_keys = list(input_keys)
             self._request_cb_output_keys = list(output_keys)
+        # (each register_* makes a new set: a task's build makes thousands of states, so
+        # nothing is registered that is empty)
         if request_key is not None:
             self.register_input_keys([request_key])
-        self.register_input_keys(self._request_slots)
+        if self._request_slots:
+            self.register_input_keys(self._request_slots)
         if smach.has_smach_interface(response_cb):
             self._response_cb_input_keys = list(response_cb.get_registered_input_keys())
             self._response_cb_output_keys = list(response_cb.get_registered_output_keys())
@@ -446,17 +460,20 @@ class ServiceState(smach.State):
         else:
             self._response_cb_input_keys = list(input_keys)
             self._response_cb_output_keys = list(output_keys)
-        self.register_input_keys(list(input_keys))
-        self.register_output_keys(list(output_keys))
-        self.register_outcomes(list(outcomes))
+        if input_keys:
+            self.register_input_keys(list(input_keys))
+        if output_keys:
+            self.register_output_keys(list(output_keys))
+        if outcomes:
+            self.register_outcomes(list(outcomes))
         if response_key is not None:
             self.register_output_keys([response_key])
-        self.register_output_keys(self._response_slots)
+        if self._response_slots:
+            self.register_output_keys(self._response_slots)
 
         # Judge responses that carry an integer ``result`` (rp_cmd) when no response_cb does.
-        types = dict(zip(resp_cls.__slots__, resp_cls._slot_types, strict=True))
-        self._judge_result = response_cb is None and types.get("result") in _INT_TYPES
-        self._has_message = types.get("message") == "string"
+        int_result, self._has_message = _result_fields(resp_cls)
+        self._judge_result = response_cb is None and int_result
 
         self.wait_timeout = None if wait_timeout is None else float(wait_timeout)
         self.call_timeout = None if call_timeout is None else float(call_timeout)
@@ -467,7 +484,8 @@ class ServiceState(smach.State):
 
         self._lock = threading.Lock()
         self._inflight: set[_Connection] = set()
-        self._preempt_event = threading.Event()
+        # made when a wait first needs it (a third of this constructor's time otherwise)
+        self._preempt_event: threading.Event | None = None
         self._abort_reason = ""
         self._resolved: tuple[str, str] | None = None  # (caller id, resolved name)
 
@@ -476,9 +494,11 @@ class ServiceState(smach.State):
     def request_preempt(self) -> None:
         """Flag the preempt and close any connection in use, which ends a call in flight."""
         smach.State.request_preempt(self)
-        self._preempt_event.set()
         with self._lock:
+            event = self._preempt_event
             conns = list(self._inflight)
+        if event is not None:
+            event.set()
         for conn in conns:
             conn.close()
 
@@ -490,11 +510,25 @@ class ServiceState(smach.State):
 
     def service_preempt(self) -> None:
         smach.State.service_preempt(self)
-        self._preempt_event.clear()
+        event = self._preempt_event
+        if event is not None:
+            event.clear()
 
     def recall_preempt(self) -> None:
         smach.State.recall_preempt(self)
-        self._preempt_event.clear()
+        event = self._preempt_event
+        if event is not None:
+            event.clear()
+
+    def _wait_event(self) -> threading.Event:
+        """The event a preempt sets, made on first use; set if a preempt is pending (a
+        request_preempt reads it after flagging, under the same lock, so none is lost)."""
+        with self._lock:
+            if self._preempt_event is None:
+                self._preempt_event = threading.Event()
+                if self._preempt_requested:
+                    self._preempt_event.set()
+            return self._preempt_event
 
     # -- execution ----------------------------------------------------------------------------
 
@@ -649,7 +683,7 @@ class ServiceState(smach.State):
                 if uri is not None or why.startswith("ROS master"):  # not just unadvertised
                     message += f" ({why})"
                 return None, "aborted", message
-            self._preempt_event.wait(min(poll, remaining))
+            self._wait_event().wait(min(poll, remaining))
             poll = min(poll * 2, _WAIT_MAX_POLL)
 
     def _connect(self, key: tuple, name: str, uri: str) -> tuple[_Connection | None, str, bool]:
