@@ -58,9 +58,14 @@ class DbLookup:
     def subtask_names(self) -> dict[int, str]:
         return {int(r.id): r.name for r in self.client.by_type("subtask")}
 
-    def subtask_deadlines(self) -> dict[int, float]:
+    def subtasks(self) -> tuple[dict[int, str], dict[int, float]]:
+        """Names and deadlines from one read of the subtask rows (a request needs both)."""
+        rows = self.client.by_type("subtask")
+        return {int(r.id): r.name for r in rows}, self.subtask_deadlines(rows)
+
+    def subtask_deadlines(self, rows: list | None = None) -> dict[int, float]:
         out: dict[int, float] = {}
-        for r in self.client.by_type("subtask"):
+        for r in self.client.by_type("subtask") if rows is None else rows:
             try:
                 seconds = deadline_of(r.etcdata)
             except StoreError as exc:  # a bad row must not block every request

@@ -36,7 +36,8 @@ class Lookup(Protocol):
     def subtask_names(self) -> dict[int, str]:
         """Every subtask id in the database and its name."""
 
-    # optional: ``subtask_deadlines() -> dict[int, float]``, the DB's deadline per subtask id
+    # optional: ``subtask_deadlines() -> dict[int, float]``, the DB's deadline per subtask id;
+    # ``subtasks() -> (names, deadlines)``, both from one read (then used instead of the two)
 
 
 @dataclass
@@ -83,7 +84,8 @@ def prepare(request: Any, lookup: Lookup,
     except rpn.RpnError as exc:
         raise RequestError(f"task {task_id} ({task_name}): {exc}") from None
 
-    names = lookup.subtask_names()
+    both = getattr(lookup, "subtasks", None)  # one DB read instead of two, when it can
+    names, db_deadlines = both() if both is not None else (lookup.subtask_names(), None)
     try:
         rpn.check_subtasks(tree, set(names))
     except rpn.RpnError as exc:
@@ -134,7 +136,7 @@ def prepare(request: Any, lookup: Lookup,
     prepared.tree = tree_for(robot_id)
     try:
         prepared.deadlines = deadlines.resolve(
-            prepared.tree, _db_deadlines(lookup),
+            prepared.tree, _db_deadlines(lookup) if db_deadlines is None else db_deadlines,
             float(field_of(request, "run_timeout", 0.0) or 0.0),
             list(field_of(request, "timeout_subtask_ids", []) or []),
             list(field_of(request, "timeout_seconds", []) or []))
