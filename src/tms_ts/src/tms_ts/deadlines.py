@@ -121,12 +121,14 @@ class DeadlineMonitor:
     def watch(self, key: Any, label: str | None, seconds: float, what: str) -> None:
         """Start watching: ``seconds`` from now on the clock."""
         with self._cond:
+            idle = not self._watched
             self._watched[(key, label)] = (self._clock() + seconds, seconds, what)
             if self._thread is None and not self._closed:
                 self._thread = threading.Thread(target=self._loop, name="tms_ts_deadlines",
                                                 daemon=True)
                 self._thread.start()
-            self._cond.notify()
+            if idle:  # else it is polling and sees this at its next poll: no wake-up a subtask
+                self._cond.notify()
 
     def unwatch(self, key: Any, label: str | None) -> None:
         with self._cond:

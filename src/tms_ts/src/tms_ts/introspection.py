@@ -50,7 +50,9 @@ tests/test_ts_introspection.py states and checks against a model of the viewer):
 Threading: smach calls the callbacks on its own threads, inside a Concurrence even while holding
 its internal lock, many times a second. A callback only snapshots the container's active states
 into a bounded FIFO; one worker thread builds and publishes the messages in that order, and also
-republishes the root and every listed run every ``period`` s.
+republishes the root and every listed run every ``period`` s. Woken, the worker lets snapshots
+gather for :data:`COALESCE` s first: a wake-up a transition would take the interpreter from the
+run's thread once a subtask.
 """
 from __future__ import annotations
 
@@ -76,6 +78,7 @@ STATUS_TOPIC = "/smach/container_status"
 STRUCTURE_TOPIC = "/smach/container_structure"
 PICKLE_PROTOCOL = 2  # upstream's choice; loadable by every Python a viewer may run on
 MAX_QUEUE = 10000    # pending status snapshots kept; beyond that the oldest are dropped
+COALESCE = 0.01      # s the worker lets snapshots gather before it publishes them
 ROOT = "/ROS_TMS"    # the one top-level container every run hangs under (as the original's)
 KEEP_ENDED = 3       # ended runs still listed under the root (the most recent ones)
 MAX_KEEP_ENDED = 1000
@@ -452,6 +455,10 @@ class Introspector:
                         break
                     # bounded by period so a test clock that jumps is noticed too
                     self._cond.wait(min(left, self.period))
+                gather = bool(self._queue) and not self._closed
+            if gather:  # outside the lock: the run's callbacks go on queueing meanwhile
+                time.sleep(COALESCE)
+            with self._cond:
                 items = list(self._queue)
                 self._queue.clear()
                 closing = self._closed

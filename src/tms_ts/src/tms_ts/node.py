@@ -46,6 +46,19 @@ from tms_ts.timing import TimingControl
 JOURNAL_READ_LIMIT = 1_000_000
 
 
+def ros_time() -> float:
+    """``rospy.get_time()`` without the two Time objects it makes a call: the clock is read
+    about seven times a subtask (a fifth of a subtask's own cost in the scheduler). Same
+    answer as rospy's ``get_rostime``: the time /clock last set under sim time, else the wall
+    clock."""
+    current = rospy.rostime._rostime_current
+    return time.time() if current is None else current.to_sec()
+
+
+if not hasattr(rospy.rostime, "_rostime_current"):  # another rospy: its own way, slower
+    ros_time = rospy.get_time  # noqa: F811
+
+
 class DbLookup:
     """The database as :func:`tms_ts.prepare.prepare` needs it, over ``tms_db_reader``."""
 
@@ -155,9 +168,12 @@ class OrderedPublisher:
     about 0.1 ms a message on two cores; four of them a subtask would triple the per-subtask
     overhead. Here the run's thread only appends to a deque; this thread serialises and writes
     (a slow subscriber delays only it, never a run); order across topics is kept.
+    Woken, it lets messages gather for COALESCE s: in bench_ts's series, 10 ms batches gave a
+    subtask's p50 a quarter to a third less than 2 ms ones did (fewer wake-ups competing with the
+    run for the interpreter); a status or event reaches subscribers at most that much later.
     """
 
-    COALESCE = 0.002  # s
+    COALESCE = 0.01  # s
 
     def __init__(self) -> None:
         self._queue: deque = deque()
@@ -166,9 +182,10 @@ class OrderedPublisher:
         self._thread = threading.Thread(target=self._loop, name="tms_ts_publisher", daemon=True)
         self._thread.start()
 
-    def publish(self, pub: rospy.Publisher, cls, stamp: rospy.Time, fields: dict,
+    def publish(self, pub: rospy.Publisher, cls, stamp: rospy.Time | float, fields: dict,
                 after: Any = None) -> None:
-        """Queue a message; ``after(msg)``, if given, runs in this thread once it is sent."""
+        """Queue a message (``stamp`` a rospy.Time or ROS time in seconds); ``after(msg)``, if
+        given, runs in this thread once it is sent."""
         with self._cond:
             self._queue.append((pub, cls, stamp, fields, after))
             if len(self._queue) == 1:
@@ -201,8 +218,16 @@ class OrderedPublisher:
                     except Exception as exc:  # noqa: BLE001 - must not stop the publishing
                         rospy.logwarn("tms_ts publisher: %s", exc)
                     continue
-                msg = cls(**fields)
-                msg.header.stamp = stamp
+                msg = cls()  # defaults, then the fields: a third of genpy's keyword constructor
+                for name, value in fields.items():
+                    setattr(msg, name, value)
+                if isinstance(stamp, float):  # ROS time in seconds, from the run's thread:
+                    # set on this message's own default stamp (as Time.from_sec would split it)
+                    secs = int(stamp)
+                    msg.header.stamp.secs = secs
+                    msg.header.stamp.nsecs = int((stamp - secs) * 1_000_000_000)
+                else:
+                    msg.header.stamp = stamp
                 try:
                     pub.publish(msg)
                 except rospy.ROSException as exc:  # shutting down: nothing left to tell
@@ -256,24 +281,30 @@ class RosReporter:
                                                queue_size=None)
         self.out = OrderedPublisher()
         self._progress: dict[int, tuple[int, int]] = {}
+        self._candidates: dict[int, list[RobotCandidate]] = {}  # made once a run
         self._lock = threading.Lock()
 
     def status(self, run: Run, state: str, active: list[str], done: int, total: int,
                message: str, at: tuple[float, float] | None = None) -> None:
         """Publish a status; ``at`` = (ROS time, wall time) of the change, default now."""
+        task = run.payload
         with self._lock:
+            # every status of a run carries its candidates: their messages are made once
+            candidates = self._candidates.get(run.run_id)
+            if candidates is None:
+                candidates = candidate_msgs(task.candidates) if task is not None else []
             if state in FINAL_STATES:
                 self._progress.pop(run.run_id, None)
+                self._candidates.pop(run.run_id, None)
             else:
                 self._progress[run.run_id] = (done, total)
-        ros_now, wall_now = at if at is not None else (rospy.get_time(), time.time())
+                self._candidates[run.run_id] = candidates
+        ros_now, wall_now = at if at is not None else (ros_time(), time.time())
         duration = wall_duration = 0.0
         if run.started_at is not None and run.started_wall is not None:
             duration = max(0.0, ros_now - run.started_at)
             wall_duration = max(0.0, wall_now - run.started_wall)
-        task = run.payload
-        candidates = candidate_msgs(task.candidates) if task is not None else []
-        self.out.publish(self.status_pub, TaskStatus, rospy.Time.from_sec(ros_now), dict(
+        self.out.publish(self.status_pub, TaskStatus, float(ros_now), dict(
             run_id=run.run_id, task_id=run.task_id, task_name=run.task_name,
             robot_id=run.robot_id, priority=run.priority, state=state, active=active,
             done=done, total=total, message=message, candidates=candidates,
@@ -293,7 +324,7 @@ class RosReporter:
 
     def event(self, run: Run, label: str, command: int, args: list[float], event: str,
               message: str, duration: float) -> None:
-        self.out.publish(self.event_pub, SubtaskEvent, rospy.Time.now(), dict(
+        self.out.publish(self.event_pub, SubtaskEvent, ros_time(), dict(
             run_id=run.run_id, task_id=run.task_id, robot_id=run.robot_id, label=label,
             subtask_id=command, arg=args, event=event, message=message, duration=duration))
 
@@ -345,7 +376,7 @@ class TaskSchedulerNode:
         self.timing = TimingControl()
         # ROS time is sim time under the simulator: durations and deadlines then say "sim"
         sim_time = bool(rospy.get_param("/use_sim_time", False))
-        clock = clocks.NamedClock(rospy.get_time, clocks.SIM if sim_time else clocks.WALL)
+        clock = clocks.NamedClock(ros_time, clocks.SIM if sim_time else clocks.WALL)
         self.reporter = RosReporter(sim_time, int(rospy.get_param(
             "~status_keep_ended", status_memory.DEFAULT_KEEP_ENDED)))
         artifact_dir = rospy.get_param("~artifact_dir", "") or default_artifact_dir()
