@@ -410,6 +410,44 @@ def test_journal_survives_a_killed_node(rospy_node, tmp_path):
             stop_process(proc)
 
 
+def test_a_signalled_node_stores_journal_writes_for_its_grace_then_exits(rospy_node,
+                                                                          tmp_path):
+    """SIGTERM (SIGINT is a launch's Ctrl-C, in test_faults_system): the node keeps serving
+    journal writes for its grace; a writer that never pauses holds it to the bound (2 s)."""
+    import sqlite3
+
+    ns, db, log = "tms_db_grace", tmp_path / "tms.sqlite", tmp_path / "node.log"
+    with namespace(ns):
+        proc = start_node(rospy_node, db, log, service=f"{ns}/tms_db/journal_write")
+    client = journal_client(ns, timeout=0.5)
+    stored_after = 0
+    try:
+        client.write([{"kind": "run", "run_id": 1, "state": "running"}])
+        os.killpg(proc.pid, signal.SIGTERM)
+        wait_for(lambda: "SIGTERM: serving journal writes" in log.read_text(errors="replace"),
+                 10.0, what="the node's grace to begin")
+        for k in range(1000):  # ~0.1 s apart: never idle for the 0.5 s that would end it
+            try:
+                client.write([{"kind": "event", "run_id": 1, "event": "tick", "message": str(k)}])
+            except DbUnavailable:
+                break
+            stored_after += 1
+            time.sleep(0.1)
+        assert proc.wait(10) == 0
+    finally:
+        client.close()
+        stop_process(proc)
+    text = log.read_text(errors="replace")
+    took, _, _, writes = text.split("shutting down after a ", 1)[1].split()[:4]
+    assert float(took) >= 2.0 and int(writes.lstrip("(")) >= stored_after >= 1, text[-2000:]
+    con = sqlite3.connect(db)
+    try:
+        n = con.execute("SELECT COUNT(*) FROM run_events WHERE event = 'tick'").fetchone()[0]
+    finally:
+        con.close()
+    assert n == stored_after  # every write the node acknowledged in its grace is stored
+
+
 def test_journal_and_reader_on_postgresql(rospy_node, pg_server, tmp_path):
     ns, log = "tms_db_pg", tmp_path / "node.log"
     url = pg_server.create_database()
