@@ -565,6 +565,48 @@ def test_shutdown_leaves_queued_runs_queued_and_aborts_running_ones(rig):
     assert states == ["queued"]
 
 
+def test_shutdown_journals_a_running_run_s_end_while_its_robot_is_still_being_stopped(rig):
+    """A Ctrl-C stops robot planning too: stopping the robot can take ~rp_timeout, longer than
+    the DB serves on after the same signal, so the end must reach the journal meanwhile."""
+    class Store(Journal):
+        def __init__(self) -> None:
+            super().__init__()
+            self.cond = threading.Condition()
+
+        def write(self, entries):
+            with self.cond:
+                super().write(entries)
+                self.cond.notify_all()
+
+        def ended(self, run_id):
+            return [e for e in self.entries if e["run_id"] == run_id and
+                    e.get("state") == "aborted"]
+
+    store = Store()
+    r = rig(journal_store=store, blocked=True)
+    running = r.tm.request(req(robot=A)).run_id
+    r.rp.wait_calls(1)
+    seen = []
+
+    def slow_stop(rid, why):  # returns once the end is journalled (10 s: a hang guard)
+        with store.cond:
+            seen.append(store.cond.wait_for(lambda: store.ended(running), 10.0))
+        r.stops.append((rid, why))
+
+    r.tm.stop_robot = r.tm.executor.stop_robot = slow_stop
+    r.tm.shutdown(timeout=15.0)
+    assert seen and all(seen), "the end was journalled only after the robot was stopped"
+    final = r.reporter.final[running]
+    assert (final.state, final.message) == ("aborted", "task scheduler shut down")
+    assert (A, "task scheduler shut down") in r.stops
+    ends = store.ended(running)  # once, not again when the run has ended (same end)
+    assert [(e["kind"], e["message"]) for e in ends] == [
+        ("event", "task scheduler shut down"), ("run", "task scheduler shut down")]
+    # at the instant the status gives: the run's own end was taken then
+    assert {e["stamp"] for e in ends} == {final.ended_at}
+    assert {e["time"] for e in ends} == {journal.iso_of(final.ended_wall)}
+
+
 def test_each_run_is_handed_to_the_live_view_and_taken_off_with_its_outcome(rig):
     class View:
         def __init__(self) -> None:
