@@ -82,7 +82,19 @@ def _angle_diff(a: float, b: float) -> float:
 def compare(expected: dict[Key, dict[str, Any]], actual: dict[Key, dict[str, Any]],
             pos_tol: float = 0.001, ang_tol: float = math.radians(0.1),
             sensors: Iterable[int] | None = None) -> Comparison:
-    """Compare the states of every key of ``expected`` (only ``sensors``, if given)."""
+    """Compare the states of every key of ``expected`` (only ``sensors``, if given): both map
+    (id, sensor) to records as :func:`apply_writes` gives them; TypeError/ValueError if not."""
+    try:
+        return _compare(expected, actual, pos_tol, ang_tol, sensors)
+    except (AttributeError, KeyError, IndexError) as exc:  # not (id, sensor) -> record
+        raise TypeError(f"compare: states must map (id, sensor) to DB records "
+                        f"({type(exc).__name__})") from exc
+    except (OverflowError, RecursionError) as exc:
+        raise ValueError(f"compare: a number beyond float64 ({type(exc).__name__})") from exc
+
+
+def _compare(expected: dict[Key, dict[str, Any]], actual: dict[Key, dict[str, Any]],
+             pos_tol: float, ang_tol: float, sensors: Iterable[int] | None) -> Comparison:
     wanted = set(sensors) if sensors is not None else None
     out = Comparison()
     for key in sorted(expected):

@@ -307,11 +307,17 @@ class RunRecord:
 
 
 def record_from_msg(msg: Any) -> RunRecord:
-    """A RunRecord from a TaskStatus (or anything with its field names)."""
-    return RunRecord(run_id=int(msg.run_id), task_id=int(msg.task_id),
-                     task_name=str(msg.task_name), robot_id=int(msg.robot_id),
-                     state=str(msg.state), active=tuple(str(a) for a in msg.active),
-                     done=int(msg.done), total=int(msg.total), message=str(msg.message))
+    """A RunRecord from a TaskStatus (or anything with its field names); TypeError/ValueError
+    for anything else."""
+    try:
+        return RunRecord(run_id=int(msg.run_id), task_id=int(msg.task_id),
+                         task_name=str(msg.task_name), robot_id=int(msg.robot_id),
+                         state=str(msg.state), active=tuple(str(a) for a in msg.active),
+                         done=int(msg.done), total=int(msg.total), message=str(msg.message))
+    except AttributeError as exc:
+        raise TypeError(f"not a TaskStatus: {exc}") from None
+    except OverflowError as exc:  # int(inf)
+        raise ValueError(f"TaskStatus with a field out of range: {exc}") from None
 
 
 @dataclass
@@ -431,12 +437,18 @@ def status_markers(world: World | None, board: StatusBoard,
 
 def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:
     """Yaw [rad] of a quaternion (rotation about z of its x axis)."""
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    try:
+        return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    except OverflowError:  # an int component beyond float64
+        raise ValueError("quaternion component beyond float64's range") from None
 
 
 def moved(a: Pose | None, b: Pose, dist: float, angle: float) -> bool:
     """True if ``b`` is farther than ``dist`` [m] or ``angle`` [rad] from ``a`` (or a is None)."""
     if a is None:
         return True
-    dyaw = abs(math.atan2(math.sin(b.yaw - a.yaw), math.cos(b.yaw - a.yaw)))
-    return math.hypot(b.x - a.x, b.y - a.y) > dist or abs(b.z - a.z) > dist or dyaw > angle
+    try:
+        dyaw = abs(math.atan2(math.sin(b.yaw - a.yaw), math.cos(b.yaw - a.yaw)))
+        return math.hypot(b.x - a.x, b.y - a.y) > dist or abs(b.z - a.z) > dist or dyaw > angle
+    except OverflowError:  # an int coordinate beyond float64
+        raise ValueError("pose coordinate beyond float64's range") from None

@@ -13,6 +13,7 @@ carried them gives the ROS-time span of the status stamps and no wall figure.
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,24 @@ SIM_STAMP_LIMIT = 1e8
 _DB_LAG = 1.0  # s after a run's end in which a DB write still tells where its object ended
 
 
+def _checked(fn):
+    """``fn``, raising TypeError / ValueError (the module's contract) for input it cannot walk:
+    records without the fields it reads (AttributeError, KeyError, IndexError inside), a number
+    beyond float64 (OverflowError), lists nested too deeply (RecursionError)."""
+    @functools.wraps(fn)
+    def checked(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except (AttributeError, KeyError, IndexError) as exc:
+            raise TypeError(f"{fn.__name__}: input of another form than documented "
+                            f"({type(exc).__name__})") from exc
+        except (OverflowError, RecursionError) as exc:
+            raise ValueError(f"{fn.__name__}: a number beyond float64, or nested too deeply "
+                             f"({type(exc).__name__})") from exc
+    return checked
+
+
+@_checked
 def path_length(track: Sequence[tuple[float, ...]], t0: float, t1: float) -> float:
     """Metres travelled in the plane: the sum of the hops between consecutive samples
     ``(t, x, y, ...)`` with ``t0 <= t <= t1``. ``track`` must be sorted by t."""
@@ -43,6 +62,7 @@ def path_length(track: Sequence[tuple[float, ...]], t0: float, t1: float) -> flo
     return total
 
 
+@_checked
 def vicon_until(tracks: Mapping[str, Sequence[tuple[float, ...]]], t: float) -> dict[str, int]:
     """VICON samples per subject stamped before ``t`` (the bridge publishes a frame stamped at
     a status's own instant after that status, so such a frame is not in the status's count)."""
@@ -112,6 +132,7 @@ class RunSummary:
         return max((s.row for s in self.subtasks), default=0) + 1
 
 
+@_checked
 def robot_names(world: Mapping[str, Any] | None) -> dict[int, str]:
     """Robot id -> name from the world's robots (then its VICON subject table)."""
     names: dict[int, str] = {}
@@ -126,6 +147,7 @@ def robot_names(world: Mapping[str, Any] | None) -> dict[int, str]:
     return names
 
 
+@_checked
 def assign_rows(spans: list[SubtaskSpan]) -> None:
     """Greedy interval partitioning: in order of start, each span takes the lowest row that is
     free by then, so overlapping (parallel) subtasks get rows of their own. Sets ``row``."""
@@ -294,6 +316,7 @@ def _published(final: Any) -> bool:
     return any(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in (d, w))
 
 
+@_checked
 def run_summaries(statuses: Iterable[Any], events: Iterable[Any],
                   vicon: Mapping[str, Sequence[tuple[float, ...]]],
                   world: Mapping[str, Any] | None, until: float | None = None, *,

@@ -31,6 +31,8 @@ class NetworkError(ValueError):
 
 def is_loopback(host: str) -> bool:
     """True for localhost, 127.0.0.0/8 and ::1."""
+    if not isinstance(host, str):
+        raise TypeError(f"a host name is a string, got {type(host).__name__}")
     host = host.strip().strip("[]").lower()
     return host == "localhost" or host.startswith("127.") or host == "::1"
 

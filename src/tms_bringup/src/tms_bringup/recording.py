@@ -40,7 +40,6 @@ Chunk size and crash loss, measured here (Debian ros_comm 1.15.15, 2 cores):
 from __future__ import annotations
 
 import http.client
-import math
 import os
 import re
 import shutil
@@ -53,7 +52,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from tms_bringup.graph import bounded_proxy
+# tms_db.links, not tms_bringup.graph (which re-exports it): graph imports rosnode, hence rospy
+from tms_db.links import bounded_proxy
 
 DEFAULT_CHUNKSIZE_KB = 128
 DEFAULT_NODE_NAME = "tms_recorder"
@@ -111,12 +111,17 @@ def record_topics(world: dict | None) -> list[str]:
 def bag_name(start: float, label: str) -> str:
     """``YYYYmmdd-HHMMSS_<label>.bag`` from a ``time.time()`` (local time) and a label reduced to
     ``[A-Za-z0-9_-]`` (other characters become ``_``; an empty label becomes ``run``)."""
-    if isinstance(start, bool) or not isinstance(start, int | float) or not math.isfinite(start):
+    # a range, not math.isfinite: that raises OverflowError for an int beyond float64
+    if isinstance(start, bool) or not isinstance(start, int | float) or not 0 <= start < 1e11:
         raise ValueError(f"bag_name: start must be a time.time() value, got {start!r}")
     if not isinstance(label, str):
         raise ValueError(f"bag_name: label must be a str, got {type(label).__name__}")
     clean = re.sub(r"[^A-Za-z0-9_-]+", "_", label).strip("_") or "run"
-    return f"{time.strftime('%Y%m%d-%H%M%S', time.localtime(start))}_{clean}.bag"
+    try:
+        stamp = time.strftime('%Y%m%d-%H%M%S', time.localtime(start))
+    except (OverflowError, OSError):  # beyond the platform's time_t
+        raise ValueError(f"bag_name: start {start!r} is not a time this system can show") from None
+    return f"{stamp}_{clean}.bag"
 
 
 # ---------------------------------------------------------------- XML-RPC with a bound
@@ -183,6 +188,8 @@ _HARMLESS = re.compile(r"\[ ?INFO\]|\[ ?WARN\] \[[0-9.]+\]: /use_sim_time set to
 def filter_log(text: str) -> str:
     """``text`` (a recorder log) without the harmless lines: roscpp INFO lines, the wait for the
     first /clock and the wrapper's traceback on SIGINT. What is left is worth a look."""
+    if not isinstance(text, str):
+        raise TypeError(f"filter_log: a log is a string, got {type(text).__name__}")
     out: list[str] = []
     block: list[str] = []
     for raw in text.splitlines():
@@ -296,6 +303,8 @@ def close_open_chunk(path: Path) -> int:
     to their length and a trailing partial record is cut off. Returns 0 (file unchanged) when
     there is no open chunk or anything does not look like a bag written by rosbag record.
     """
+    if not isinstance(path, str | os.PathLike):  # open(True) would open, then close, fd 1
+        raise TypeError(f"close_open_chunk: a path is a str or Path, got {type(path).__name__}")
     with open(path, "r+b") as f:
         data = f.read()
         if not data.startswith(_MAGIC):

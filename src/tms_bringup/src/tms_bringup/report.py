@@ -36,7 +36,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tms_bringup.bagdata import BagError, BagRun, Snapshot, read_bag, repaired_name, salvage
-from tms_bringup.metrics import UNFINISHED, RunSummary, run_summaries, vicon_until
+from tms_bringup.metrics import (  # _checked: TypeError/ValueError for records it cannot walk
+    UNFINISHED,
+    RunSummary,
+    _checked,
+    run_summaries,
+    vicon_until,
+)
 
 __all__ = ["OUTCOME_COLOURS", "build_report", "fmt_metres", "fmt_seconds", "main",
            "run_frames", "summary_rows"]
@@ -272,6 +278,7 @@ def _shorten(text: str, limit: int = _MSG_SHOWN) -> str:
     return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
+@_checked
 def timeline_figure(bag: BagRun, runs: Sequence[RunSummary]) -> bytes | None:
     """Timeline PNG of every run's subtasks (None without runs)."""
     if not runs:

@@ -32,6 +32,8 @@ PG_STATEMENT_TIMEOUT_MS = 15000  # one statement, lock waits included
 
 def redact(url: str) -> str:
     """``url`` with any password (in the user part or a ``password=`` parameter) as ``***``."""
+    if not isinstance(url, str):
+        raise TypeError(f"redact: a URL is a string, got {type(url).__name__}")
     try:
         parts = urlsplit(url)
     except ValueError:
@@ -134,12 +136,16 @@ class SqliteEngine(Engine):
         super().__init__(path)
         if path != ":memory:":
             os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        # autocommit mode: transactions are explicit (BEGIN IMMEDIATE ... COMMIT)
-        self._conn = sqlite3.connect(path, check_same_thread=check_same_thread,
-                                     isolation_level=None, timeout=5.0)
-        self._conn.row_factory = sqlite3.Row
-        self._conn.execute("PRAGMA journal_mode=WAL")
-        self._conn.execute("PRAGMA synchronous=NORMAL")
+        try:
+            # autocommit mode: transactions are explicit (BEGIN IMMEDIATE ... COMMIT)
+            self._conn = sqlite3.connect(path, check_same_thread=bool(check_same_thread),
+                                         isolation_level=None, timeout=5.0)
+            self._conn.row_factory = sqlite3.Row
+            self._conn.execute("PRAGMA journal_mode=WAL")
+            self._conn.execute("PRAGMA synchronous=NORMAL")
+        except sqlite3.DatabaseError as exc:  # a directory, or a file that is not a database
+            raise DbConnectionError(f"{path}: cannot open it as an SQLite database: "
+                                    f"{exc}") from None
 
     def execute(self, sql: str, args: Sequence[Any] = ()) -> sqlite3.Cursor:
         return self._conn.execute(sql, tuple(args))

@@ -76,5 +76,16 @@ class BoundedTransport(xmlrpc.client.Transport):
 
 
 def bounded_proxy(uri: str, timeout: float) -> xmlrpc.client.ServerProxy:
-    """An XML-RPC proxy to ``uri`` whose every call gives up after ``timeout`` wall seconds."""
-    return xmlrpc.client.ServerProxy(uri, transport=BoundedTransport(timeout))
+    """An XML-RPC proxy to ``uri`` whose every call gives up after ``timeout`` wall seconds.
+
+    TypeError/ValueError for a ``uri`` that is not an http(s) URL string or a ``timeout`` that
+    is not a number of seconds in (0, 1e9)."""
+    if not isinstance(uri, str):
+        raise TypeError(f"bounded_proxy: uri must be a string, got {type(uri).__name__}")
+    # checked here, not at the first call: the socket would refuse nan (ValueError) or 1e400
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not 0 < timeout < 1e9:
+        raise ValueError(f"bounded_proxy: timeout must be seconds in (0, 1e9), got {timeout!r}")
+    try:
+        return xmlrpc.client.ServerProxy(uri, transport=BoundedTransport(timeout))
+    except OSError as exc:  # xmlrpc's "unsupported XML-RPC protocol" for another scheme
+        raise ValueError(f"bounded_proxy: {uri[:200]!r}: {exc}") from None

@@ -4,6 +4,7 @@ The format is documented at the top of config/seed.yaml and in the package READM
 """
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import yaml
@@ -36,6 +37,8 @@ def load_seed(path: str) -> list[dict[str, Any]]:
 
     ``state`` is set for rows that give a pose, place or state: that seeds the current state.
     """
+    if not isinstance(path, str | os.PathLike):  # open(True) would open, then close, fd 1
+        raise DbError(f"seed file: a path is a string, got {type(path).__name__}")
     try:
         with open(path, encoding="utf-8") as f:
             doc = yaml.load(f, Loader=_LOADER)  # a safe loader (no Python objects)
@@ -43,6 +46,8 @@ def load_seed(path: str) -> list[dict[str, Any]]:
         raise DbError(f"seed file {path} not found") from None
     except yaml.YAMLError as exc:
         raise DbError(f"seed file {path} is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise DbError(f"seed file {path}: nested too deeply") from None
     if doc is None:
         return []
     if not isinstance(doc, dict):

@@ -135,12 +135,19 @@ def blank_record(**fields: Any) -> dict[str, Any]:
 
 def aliases(note: str) -> list[str]:
     """The spoken names in a definition's ``note`` (a ``;``-separated list)."""
-    return [a.strip() for a in (note or "").split(";") if a.strip()]
+    return [a.strip() for a in _text_arg(note or "", "note").split(";") if a.strip()]
 
 
 def normalise_name(name: str) -> str:
     """Case-insensitive form of a name: casefolded, ``_`` as space, spaces collapsed."""
-    return " ".join(name.replace("_", " ").casefold().split())
+    return " ".join(_text_arg(name, "name").replace("_", " ").casefold().split())
+
+
+def _text_arg(value: Any, what: str) -> str:
+    """``value`` if it is a string, else DbError naming ``what`` (not an AttributeError)."""
+    if not isinstance(value, str):
+        raise DbError(f"{what} must be a string, got {type(value).__name__}")
+    return value
 
 
 def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
@@ -149,7 +156,7 @@ def approach_poses(etcdata: str) -> dict[str, tuple[float, float, float]]:
     Pairs under a reserved key (``capabilities``, ``deadline``, ``size``) are not poses and are
     skipped, so a robot row may hold its capabilities and approach poses side by side.
     """
-    parts = [p.strip() for p in (etcdata or "").split(";")]
+    parts = [p.strip() for p in _text_arg(etcdata or "", "approach poses").split(";")]
     while parts and not parts[-1]:
         parts.pop()  # tolerate a trailing ';' and an empty string
     if len(parts) % 2:
@@ -254,7 +261,10 @@ def format_capabilities(ids: Any) -> str:
 
 def format_deadline(seconds: float) -> str:
     """``deadline;180`` (integral seconds without a fraction); checked like :func:`deadline_of`."""
-    value = float(seconds)
+    try:
+        value = float(seconds)
+    except OverflowError:  # an int beyond float64: infinite, which deadline_of rejects
+        value = math.inf
     text = f"{DEADLINE_KEY};" + (str(int(value)) if value.is_integer() and abs(value) < 1e15
                                  else repr(value))
     deadline_of(text)
@@ -278,16 +288,24 @@ def check_etcdata(type: str, etcdata: str, where: str) -> None:
 
 
 def format_approach_poses(poses: dict[str, Any]) -> str:
-    """The inverse of :func:`approach_poses` (values rounded to 1e-5 m / rad)."""
+    """The inverse of :func:`approach_poses` (values rounded to 1e-5 m / rad); DbError for
+    poses that are not a dict of name -> numbers."""
+    if not isinstance(poses, dict):
+        raise DbError(f"approach poses must be a dict of name -> (x, y, yaw), got "
+                      f"{type(poses).__name__}")
     items = []
     for name, pose in poses.items():
         items.append(str(name))
-        items.append(",".join(repr(round(float(v), 5)) for v in pose))
+        try:
+            items.append(",".join(repr(round(float(v), 5)) for v in pose))
+        except OverflowError:
+            raise DbError(f"approach pose of {name!r}: a number beyond float64") from None
     return ";".join(items)
 
 
 def check_text(value: str, where: str, name: str, limit: int = MAX_TEXT_BYTES) -> None:
     """Reject a string no engine can store as given: a NUL, a lone surrogate, over ``limit``."""
+    _text_arg(value, f"{where}: field {name!r}")
     try:
         size = len(value.encode("utf-8"))
     except UnicodeEncodeError as exc:
@@ -527,7 +545,7 @@ class Store:
     def by_place(self, place: int) -> list[dict[str, Any]]:
         """The current data of every entity whose current data (the row :meth:`current`
         gives first) has ``place``."""
-        if isinstance(place, bool) or not isinstance(place, int):
+        if isinstance(place, bool) or not isinstance(place, int) or not -2**63 <= place < 2**63:
             raise DbError(f"place query {place!r}: place must be an integer id")
         c, d = _LOCATES.format(t="c."), _LOCATES.format(t="d.")
         with self._lock:
@@ -770,7 +788,10 @@ def parse_angle(value: Any) -> float:
     if isinstance(value, bool):
         raise ValueError(f"{value!r} is not a number")
     if isinstance(value, int | float):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:
+            raise ValueError("an integer beyond float64's range is not an angle") from None
     if isinstance(value, str):
         m = _PI_RE.match(value)
         if m:

@@ -10,7 +10,9 @@ Units m, rad, s. Poses are (x, y, th) in the robot's odom frame; twists (vx, vy,
 """
 from __future__ import annotations
 
+import functools
 import math
+import sys
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -72,7 +74,8 @@ class BaseLimits:
         """Self, or MotionError naming the first field that is not a positive finite number."""
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            # a comparison, not math.isfinite (OverflowError for an int beyond float64)
+            if not (isinstance(value, int | float) and 0 < value <= sys.float_info.max):
                 raise MotionError(f"base limit {name} = {value!r}: must be a positive number")
         return self
 
@@ -93,17 +96,33 @@ class Supervision:
     min_period: float = 0.018  # s sim: at most one command per period (odometry may be faster)
 
 
+def _in_float_range(fn):
+    """``fn`` raising MotionError, not OverflowError, for an int beyond float64 (a fuzzed
+    pose, goal or limit), or limits that divide by zero."""
+    @functools.wraps(fn)
+    def checked(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except (OverflowError, ZeroDivisionError) as exc:
+            raise MotionError(f"{fn.__name__}: a number beyond float64's range, or a limit "
+                              f"of 0 ({type(exc).__name__})") from exc
+    return checked
+
+
+@_in_float_range
 def wrap_angle(a: float) -> float:
     """``a`` wrapped into [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@_in_float_range
 def compose(p: Pose2D, dx: float, dy: float, dth: float) -> Pose2D:
     """The pose reached from ``p`` by moving (dx, dy) in p's frame and turning dth."""
     c, s = math.cos(p.th), math.sin(p.th)
     return Pose2D(p.x + c * dx - s * dy, p.y + s * dx + c * dy, wrap_angle(p.th + dth))
 
 
+@_in_float_range
 def speed_profile(err: float, vmax: float, acc: float, kp: float, vmin: float) -> float:
     """Speed magnitude for a remaining distance ``err`` >= 0: capped, braking in time, creeping."""
     if err <= 0.0:
@@ -112,6 +131,7 @@ def speed_profile(err: float, vmax: float, acc: float, kp: float, vmin: float) -
     return max(v, min(vmin, vmax))
 
 
+@_in_float_range
 def limit_accel(prev: Twist2D, want: Twist2D, dt: float, lim: BaseLimits) -> Twist2D:
     """``want`` with its change from ``prev`` bounded by the accelerations over ``dt``."""
     if dt <= 0.0:
@@ -130,7 +150,8 @@ def limit_accel(prev: Twist2D, want: Twist2D, dt: float, lim: BaseLimits) -> Twi
 
 def _finite(name: str, *values: float) -> None:
     for v in values:
-        if not (isinstance(v, int | float) and math.isfinite(v)):
+        # a comparison, not math.isfinite: that raises OverflowError for an int beyond float64
+        if not (isinstance(v, int | float) and abs(v) <= sys.float_info.max):
             raise MotionError(f"{name}: {v!r} is not a finite number")
 
 
@@ -159,6 +180,10 @@ class Motion(ABC):
         self._lin = _Settle(lim.pos_tol)
         self._ang = _Settle(lim.ang_tol)
 
+    def _begun(self) -> None:
+        if not hasattr(self, "_lin"):
+            raise MotionError(f"{self.describe()}: velocity() before begin()")
+
     @abstractmethod
     def velocity(self, pose: Pose2D, lim: BaseLimits) -> Twist2D | None:
         """Desired twist in base_link (before acceleration limits), None once arrived."""
@@ -181,11 +206,14 @@ class GoTo(Motion):
         _finite("goal", x, y, th)
         self.goal = Pose2D(float(x), float(y), wrap_angle(float(th)))
 
+    @_in_float_range
     def remaining(self, pose: Pose2D) -> tuple[float, float]:
         return (math.hypot(self.goal.x - pose.x, self.goal.y - pose.y),
                 abs(wrap_angle(self.goal.th - pose.th)))
 
+    @_in_float_range
     def velocity(self, pose: Pose2D, lim: BaseLimits) -> Twist2D | None:
+        self._begun()
         ex, ey = self.goal.x - pose.x, self.goal.y - pose.y
         dist = math.hypot(ex, ey)
         eth = wrap_angle(self.goal.th - pose.th)
@@ -247,7 +275,9 @@ class Turn(Motion):
     def remaining(self, pose: Pose2D) -> tuple[float, float]:
         return 0.0, abs(self.angle - self._turned)
 
+    @_in_float_range
     def velocity(self, pose: Pose2D, lim: BaseLimits) -> Twist2D | None:
+        self._begun()
         rest = self._track(pose)
         if self._ang.update(abs(rest)):
             return None
@@ -280,11 +310,14 @@ class Drive(Motion):
         along, lateral = c * dx + s * dy, -s * dx + c * dy
         return self.distance - along, lateral, wrap_angle(self._start.th - pose.th)
 
+    @_in_float_range
     def remaining(self, pose: Pose2D) -> tuple[float, float]:
         rest, _, _ = self._errors(pose)
         return abs(rest), 0.0
 
+    @_in_float_range
     def velocity(self, pose: Pose2D, lim: BaseLimits) -> Twist2D | None:
+        self._begun()
         rest, lateral, eth = self._errors(pose)
         if self._lin.update(abs(rest)):
             return None

@@ -42,7 +42,10 @@ Reply = tuple[int, list[float], str]
 
 def format_pose(p: Pose2D) -> str:
     """The pose as the text pmove's get-pose puts in ``message``: "x y th"."""
-    return f"{p.x:.6f} {p.y:.6f} {p.th:.6f}"
+    try:
+        return f"{p.x:.6f} {p.y:.6f} {p.th:.6f}"
+    except OverflowError:  # an int coordinate beyond float64 (':f' converts it)
+        raise ValueError("format_pose: a coordinate beyond float64's range") from None
 
 
 def _reply(outcome: Outcome, val: Sequence[float] = ()) -> Reply:

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 from tms_db.store import DbError
 from tms_rp.goals import GoalError, approach_of, entity_id, label, object_furniture, resolve_move
-from tms_rp.grid_map import MapError
+from tms_rp.grid_map import MapError, raises
 from tms_rp.interfaces import DbUnavailableError
 from tms_rp.planner import PlanError, Waypoint, path_length, wrap
 from tms_rp.robots import (
@@ -70,6 +70,7 @@ class Estimate:
     message: str = ""
 
 
+@raises(EstimateError)
 def route_duration(route: Sequence[Waypoint], prof: RobotProfile) -> float:
     """Seconds of the robots' clock that following ``route`` takes (see the module doc)."""
     drive = prof.drive
@@ -87,6 +88,7 @@ def route_duration(route: Sequence[Waypoint], prof: RobotProfile) -> float:
     return total + (drive.arrive_overhead if len(route) > 1 else 0.0)
 
 
+@raises(EstimateError)
 def nominal_random_route(pose: Pose, distance: float, prof: RobotProfile) -> list[Waypoint]:
     """A typical 9006 route: ``distance`` to the side with an eighth of a turn (a differential
     base turns to face the way there, drives, and turns to the new heading)."""
@@ -99,6 +101,7 @@ def nominal_random_route(pose: Pose, distance: float, prof: RobotProfile) -> lis
             Waypoint(gx, gy, gth, "turn")]
 
 
+@raises(EstimateError)
 def describe(command: int, args: Sequence[float]) -> str:
     """``9001 move 7001`` for messages."""
     name = SUBTASK_NAMES.get(command, "unknown")

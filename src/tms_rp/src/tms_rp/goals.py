@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from tms_db.store import DbError, approach_poses
+from tms_rp.grid_map import raises
 from tms_rp.handover import STAND_DISTANCE, facing_candidates
 from tms_rp.interfaces import VICON, Db, Record
 from tms_rp.robots import RobotProfile
@@ -40,6 +41,7 @@ class Goal:
         return (self.x, self.y, self.yaw)
 
 
+@raises(GoalError)
 def entity_id(value: float, position: int, command: str = "9001") -> int:
     """An argument that must be an entity id (an integral number 1000..9999)."""
     if not math.isfinite(value) or value != math.floor(value):
@@ -51,6 +53,7 @@ def entity_id(value: float, position: int, command: str = "9001") -> int:
     return eid
 
 
+@raises(GoalError)
 def label(record: Record | None, eid: int) -> str:
     """``6010 (shelf)`` for messages."""
     name = (record or {}).get("name") or ""
@@ -102,6 +105,7 @@ def object_furniture(db: Db, oid: int) -> tuple[int, Record]:
     return place, rec
 
 
+@raises(GoalError)
 def facing_goal(person: Pose, is_free: Callable[[Pose], bool] | None,
                 distance: float = STAND_DISTANCE, what: str = "person") -> Pose:
     """A pose ``distance`` in front of ``person`` facing them; if that is not free, the first
@@ -113,6 +117,7 @@ def facing_goal(person: Pose, is_free: Callable[[Pose], bool] | None,
                     f"within reach of a hand-over")
 
 
+@raises(GoalError)
 def resolve_move(args: Sequence[float], robot: RobotProfile, db: Db,
                  is_free: Callable[[Pose], bool] | None = None) -> Goal:
     """The goal of 9001 for ``robot`` from its arguments (see the module doc)."""

@@ -9,8 +9,10 @@ turn) use the shapes themselves.
 """
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -25,11 +27,48 @@ class MapError(ValueError):
     """Bad map input (world file, shape, query); the message names what was wrong."""
 
 
+MAX_CELLS = 25_000_000  # a 100 m x 100 m floor at 2 cm; more is a mistake, not a room
+
+
+def raises(error: type[ValueError]) -> Callable:
+    """A decorator: the function raises ``error`` (a ValueError; TypeError as it is) for input
+    it cannot compute with, never what its arithmetic lets out: an int beyond float64
+    (OverflowError), a zero where it divides (ZeroDivisionError), a point or polygon of another
+    shape (IndexError, KeyError, AttributeError), nesting too deep (RecursionError). Used by
+    every module of tms_rp, whose public functions raise only TypeError or ValueError."""
+    caught = (OverflowError, ZeroDivisionError, IndexError, KeyError, AttributeError,
+              RecursionError)
+
+    def decorate(fn: Callable) -> Callable:
+        def fail(exc: BaseException) -> ValueError:
+            return error(f"{fn.__qualname__}: bad input ({type(exc).__name__}: "
+                         f"{str(exc)[:200]})")
+
+        if inspect.isgeneratorfunction(fn):  # the errors come while the caller iterates
+            @functools.wraps(fn)
+            def checked_items(*args, **kwargs):
+                try:
+                    yield from fn(*args, **kwargs)
+                except caught as exc:
+                    raise fail(exc) from exc
+            return checked_items
+
+        @functools.wraps(fn)
+        def checked(*args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except caught as exc:
+                raise fail(exc) from exc
+        return checked
+    return decorate
+
+
 # --------------------------------------------------------------------- convex geometry
 
 Poly = list[tuple[float, float]]  # convex polygon, counter-clockwise
 
 
+@raises(MapError)
 def rect_polygon(cx: float, cy: float, yaw: float, sx: float, sy: float) -> Poly:
     """Corners (CCW) of a rectangle with full sizes sx, sy along its own axes."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -38,6 +77,7 @@ def rect_polygon(cx: float, cy: float, yaw: float, sx: float, sy: float) -> Poly
             for u, v in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
 
 
+@raises(MapError)
 def convex_hull(points: Iterable[tuple[float, float]]) -> Poly:
     """Convex hull (CCW) by the monotone chain."""
     pts = sorted(set(points))
@@ -78,6 +118,7 @@ def _separated(p: Poly, q: Poly) -> bool:
     return False
 
 
+@raises(MapError)
 def point_polygon_distance(poly: Poly, p: tuple[float, float]) -> float:
     """Distance from a point to a convex polygon (0 inside)."""
     n = len(poly)
@@ -92,6 +133,7 @@ def point_polygon_distance(poly: Poly, p: tuple[float, float]) -> float:
     return min(_seg_point_distance(poly[i], poly[(i + 1) % n], p) for i in range(n))
 
 
+@raises(MapError)
 def polygon_distance(p: Poly, q: Poly) -> float:
     """Distance between two convex polygons (0 if they touch or overlap)."""
     if not (_separated(p, q) or _separated(q, p)):
@@ -120,6 +162,7 @@ class Rect:
     id: int = 0
     name: str = ""
 
+    @raises(MapError)
     def distance(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Distance from points to the rectangle (0 inside)."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
@@ -144,6 +187,7 @@ class Rect:
     def polygon(self) -> Poly:
         return rect_polygon(self.cx, self.cy, self.yaw, self.sx, self.sy)
 
+    @raises(MapError)
     def distance_to_polygon(self, poly: Poly) -> float:
         return polygon_distance(self.polygon(), poly)
 
@@ -158,6 +202,7 @@ class Disc:
     id: int = 0
     name: str = ""
 
+    @raises(MapError)
     def distance(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Distance from points to the disc (0 inside)."""
         return np.maximum(np.hypot(xs - self.cx, ys - self.cy) - self.r, 0.0)
@@ -170,6 +215,7 @@ class Disc:
         """Axis-aligned bounds (x0, y0, x1, y1)."""
         return (self.cx - self.r, self.cy - self.r, self.cx + self.r, self.cy + self.r)
 
+    @raises(MapError)
     def distance_to_polygon(self, poly: Poly) -> float:
         return max(0.0, point_polygon_distance(poly, (self.cx, self.cy)) - self.r)
 
@@ -190,6 +236,7 @@ class GridMap:
     (clearance > ``turn_radius``).
     """
 
+    @raises(MapError)
     def __init__(self, shapes: Iterable[Shape], width: float, height: float, inflation: float,
                  resolution: float = RESOLUTION, origin: tuple[float, float] = (0.0, 0.0),
                  band: float = 0.15, turn_radius: float | None = None):
@@ -198,6 +245,9 @@ class GridMap:
                 raise MapError(f"grid {what} must be a positive number, got {v!r}")
         if not (math.isfinite(inflation) and inflation >= 0):
             raise MapError(f"grid inflation must be >= 0, got {inflation!r}")
+        if (width / resolution) * (height / resolution) > MAX_CELLS:
+            raise MapError(f"grid of {width!r} x {height!r} m at {resolution!r} m: more than "
+                           f"{MAX_CELLS} cells")
         self.resolution = float(resolution)
         self.x0, self.y0 = float(origin[0]), float(origin[1])
         self.nx = int(math.ceil(width / resolution - 1e-9))
@@ -235,6 +285,7 @@ class GridMap:
         b = int(math.ceil((hi - origin) / self.resolution)) + 1
         return max(a, 0), min(b, n)
 
+    @raises(MapError)
     def with_shapes(self, shapes: Iterable[Shape]) -> GridMap:
         """A copy with extra shapes (moving obstacles such as people and other robots)."""
         other = GridMap.__new__(GridMap)
@@ -246,6 +297,7 @@ class GridMap:
         other._derive()
         return other
 
+    @raises(MapError)
     def for_robot(self, inflation: float, turn_radius: float, band: float = 0.15) -> GridMap:
         """The same clearances seen by a robot of another size (no recomputation)."""
         other = GridMap.__new__(GridMap)
@@ -254,6 +306,7 @@ class GridMap:
         other._derive()
         return other
 
+    @raises(MapError)
     def block(self, x: float, y: float, radius: float) -> None:
         """Mark cells within ``radius`` of (x, y) occupied (planner repair; not a shape)."""
         c0, c1 = self._span(x - radius, x + radius, self.x0, self.nx)
@@ -268,11 +321,13 @@ class GridMap:
 
     # ----------------------------------------------------------------- cell queries
 
+    @raises(MapError)
     def cell(self, x: float, y: float) -> tuple[int, int]:
         """(row, col) of the cell holding the point (may be off the grid)."""
         return (int(math.floor((y - self.y0) / self.resolution)),
                 int(math.floor((x - self.x0) / self.resolution)))
 
+    @raises(MapError)
     def center(self, row: int, col: int) -> tuple[float, float]:
         """World (x, y) of a cell's centre."""
         return (self.x0 + (col + 0.5) * self.resolution, self.y0 + (row + 0.5) * self.resolution)
@@ -280,6 +335,7 @@ class GridMap:
     def inside(self, row: int, col: int) -> bool:
         return 0 <= row < self.ny and 0 <= col < self.nx
 
+    @raises(MapError)
     def free_cell(self, row: int, col: int) -> bool:
         """Inside the grid and not occupied."""
         return self.inside(row, col) and not self.occ[row, col]
@@ -288,14 +344,18 @@ class GridMap:
         """Whether the robot's centre may be at (x, y) on the grid."""
         return self.free_cell(*self.cell(x, y))
 
+    @raises(MapError)
     def can_turn(self, x: float, y: float) -> bool:
         """Whether the robot can turn in place at (x, y) (clearance > turn radius)."""
         r, c = self.cell(x, y)
         return self.inside(r, c) and bool(self.turnable[r, c]) and self.clearance(x, y) > \
             self.turn_radius
 
+    @raises(MapError)
     def line_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
         """Whether every cell along the segment a -> b is free (sampled at half a cell)."""
+        if not (self.inside(*self.cell(a[0], a[1])) and self.inside(*self.cell(b[0], b[1]))):
+            return False  # an end off the grid (and no sampling of a segment 1e300 m long)
         n = max(2, int(math.ceil(math.dist(a[:2], b[:2]) / (self.resolution * 0.5))) + 1)
         t = np.linspace(0.0, 1.0, n)
         xs = a[0] + (b[0] - a[0]) * t
@@ -306,6 +366,7 @@ class GridMap:
             return False
         return not self.occ[rows, cols].any()
 
+    @raises(MapError)
     def clearance(self, x: float, y: float) -> float:
         """Exact distance from (x, y) to the nearest shape."""
         if not self.shapes:
@@ -319,6 +380,7 @@ class GridMap:
 
     # ----------------------------------------------------------------- exact footprint tests
 
+    @raises(MapError)
     def polygon_clear(self, poly: Poly, margin: float) -> bool:
         """Whether a convex polygon keeps more than ``margin`` from every shape."""
         xs = [p[0] for p in poly]
@@ -337,6 +399,7 @@ class GridMap:
         """Whether a ``length`` x ``width`` rectangle at pose (x, y, yaw) keeps ``margin``."""
         return self.polygon_clear(rect_polygon(x, y, yaw, length, width), margin)
 
+    @raises(MapError)
     def sweep_free(self, a: Sequence[float], b: Sequence[float], yaw: float, length: float,
                    width: float, margin: float = 0.0) -> bool:
         """Whether the rectangle translated from a to b with heading ``yaw`` keeps ``margin``
@@ -345,6 +408,7 @@ class GridMap:
                            + rect_polygon(b[0], b[1], yaw, length, width))
         return self.polygon_clear(hull, margin)
 
+    @raises(MapError)
     def turn_free(self, x: float, y: float, yaw0: float, yaw1: float, length: float,
                   width: float, margin: float = 0.0) -> bool:
         """Whether the rectangle turning in place from yaw0 to yaw1 (the short way) keeps
@@ -473,6 +537,7 @@ def room_from_data(data: object, source: str = "") -> Room:
                 (hand[0], hand[1], hand[2]), source)
 
 
+@raises(MapError)
 def room_from_spec(spec: object) -> Room:
     """A Room from the simulator's parsed world (``tms_sim.spec.WorldSpec``)."""
     room = spec.room  # type: ignore[attr-defined]

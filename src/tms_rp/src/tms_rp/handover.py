@@ -25,7 +25,7 @@ import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
-from tms_rp.grid_map import Rect
+from tms_rp.grid_map import Rect, raises
 
 Pose = tuple[float, float, float]
 Point3 = tuple[float, float, float]
@@ -43,10 +43,12 @@ HANDOVER_GAP = 0.15  # [m] a hand-over spot keeps this from other robots and the
 WAY_CLEAR, WAY_WAIT, WAY_NONE = "clear", "wait", "none"
 
 
+@raises(ValueError)
 def wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@raises(ValueError)
 def facing_pose(person: Pose, distance: float = STAND_DISTANCE, bearing: float = 0.0) -> Pose:
     """The pose ``distance`` from the person in direction (their yaw + ``bearing``), facing them."""
     x, y, yaw = person
@@ -55,6 +57,7 @@ def facing_pose(person: Pose, distance: float = STAND_DISTANCE, bearing: float =
     return (rx, ry, wrap(math.atan2(y - ry, x - rx)))
 
 
+@raises(ValueError)
 def facing_candidates(person: Pose, distance: float = STAND_DISTANCE) -> Iterator[Pose]:
     """Stand poses around the person, the ideal one first, then by growing deviation
     (bearing up to +-90 degrees, distance 0.7..1.2 m), always facing the person."""
@@ -70,6 +73,7 @@ def facing_candidates(person: Pose, distance: float = STAND_DISTANCE) -> Iterato
         yield facing_pose(person, dist, bearing)
 
 
+@raises(ValueError)
 def person_takes(point: Point3, person: Pose, hand: Sequence[float] = PERSON_HAND,
                  reach: float = PERSON_REACH) -> bool:
     """Whether ``point`` (world) is within ``reach`` of the person's hand (``hand`` in the
@@ -79,6 +83,7 @@ def person_takes(point: Point3, person: Pose, hand: Sequence[float] = PERSON_HAN
     return math.dist(point, (hx, hy, hand[2])) <= reach
 
 
+@raises(ValueError)
 def handover_candidates(robot: Pose, person_xy: tuple[float, float],
                         height: float = HANDOVER_HEIGHT, taker: Pose | None = None,
                         hand: Sequence[float] = PERSON_HAND,
@@ -110,11 +115,13 @@ class Spot:
     way: str = WAY_CLEAR  # what ``way`` said about it
 
 
+@raises(ValueError)
 def footprint_gap(pose: Pose, length: float, width: float, other: Rect) -> float:
     """Distance between a footprint at ``pose`` and another footprint."""
     return other.distance_to_polygon(Rect(pose[0], pose[1], pose[2], length, width).polygon())
 
 
+@raises(ValueError)
 def choose_spot(person: Pose, length: float, width: float, is_free: Callable[[Pose], bool],
                 keep_off: Sequence[Rect] = (), gap: float = HANDOVER_GAP,
                 arm_reaches: Callable[[Pose], bool] | None = None,

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tms_rp.grid_map import raises
+
 TOLERANCE = 0.02  # m
 LIMIT_MARGIN = 0.03  # rad kept from each joint limit
 SEED_WEIGHT = 0.02  # per rad of joint motion from the seed, against orientation error [rad]
@@ -40,6 +42,7 @@ class IkSolution:
 class ArmIk:
     """IK for one arm chain of one robot model."""
 
+    @raises(IkError)
     def __init__(self, urdf_path: str, joints: Sequence[str], tip_link: str,
                  tolerance: float = TOLERANCE, seed: int = 0) -> None:
         import pybullet
@@ -335,6 +338,7 @@ def _cross(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+@raises(IkError)
 def to_base(robot: Sequence[float], point: Sequence[float]) -> tuple[float, float, float]:
     """A world point in the frame of a base at (x, y, yaw) on the floor."""
     x, y, yaw = robot[0], robot[1], robot[2]
@@ -343,6 +347,7 @@ def to_base(robot: Sequence[float], point: Sequence[float]) -> tuple[float, floa
     return (c * dx + s * dy, -s * dx + c * dy, float(point[2]))
 
 
+@raises(IkError)
 def to_world(robot: Sequence[float], point: Sequence[float]) -> tuple[float, float, float]:
     """A base-frame point in the world."""
     x, y, yaw = robot[0], robot[1], robot[2]

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tms_rp.grid_map import GridMap
+from tms_rp.grid_map import GridMap, raises
 
 SQRT2 = math.sqrt(2.0)
 NEAR_COST = 3.0  # cost factor of a step into the band near obstacles (>= 1 keeps h admissible)
@@ -41,6 +41,7 @@ Point = tuple[float, float]
 Pose = tuple[float, float, float]
 
 
+@raises(PlanError)
 def wrap(angle: float) -> float:
     """An angle in [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -105,6 +106,7 @@ def _search_arrays(grid: GridMap) -> tuple[int, list[bool], list[bool]]:
     return out
 
 
+@raises(PlanError)
 def astar(grid: GridMap, start: Point, goal: Point) -> list[Point]:
     """Cell-centre path from ``start`` to ``goal`` (both must be free cells); PlanError if none.
 
@@ -168,6 +170,7 @@ def astar(grid: GridMap, start: Point, goal: Point) -> list[Point]:
     return cells
 
 
+@raises(PlanError)
 def smooth(grid: GridMap, path: Sequence[Point],
            visible: Callable[[Point, Point], bool] | None = None) -> list[Point]:
     """Shortcut ``path``: from each kept point, go as far along the path as ``visible``
@@ -190,6 +193,7 @@ def smooth(grid: GridMap, path: Sequence[Point],
     return out
 
 
+@raises(PlanError)
 def plan(grid: GridMap, start: Point, goal: Point) -> list[Point]:
     """Smoothed A* waypoints (grid line of sight) from ``start`` to ``goal`` (both included)."""
     if grid.free(*start) and grid.free(*goal) and grid.line_free(start, goal):
@@ -315,6 +319,7 @@ def _route_facing(grid: GridMap, start: Pose, a: Point, pts: list[Point], b: Poi
     return route
 
 
+@raises(PlanError)
 def plan_route(grid: GridMap, start: Pose, goal: Pose, footprint: Footprint,
                holonomic: bool) -> list[Waypoint]:
     """The route from ``start`` to ``goal`` (first waypoint = start, last = goal).
@@ -427,6 +432,7 @@ def _direct(grid: GridMap, start: Pose, goal: Pose, fp: Footprint,
     return None
 
 
+@raises(PlanError)
 def path_length(route: Sequence[Waypoint]) -> float:
     """Length of the polyline through the waypoints [m]."""
     return sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(route, route[1:], strict=False))

@@ -21,6 +21,8 @@ def stop_at_start(controllers: Mapping[int, Controller | None], bound: float = 5
                   log: Callable[[str], None] | None = None) -> dict[int, str]:
     """Stop each robot's controller in parallel, waiting at most ``bound`` wall seconds in all;
     {robot id: "stopped" or why not} (a robot still pending at the bound: "no answer yet")."""
+    if isinstance(bound, bool) or not isinstance(bound, int | float) or not 0 <= bound <= 3600:
+        raise ValueError(f"stop_at_start: bound {bound!r} must be 0..3600 wall seconds")
     results: dict[int, str] = {}
     lock = threading.Lock()
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from tms_rp.grid_map import raises
+
 # subtask ids (SPEC §2)
 MOVE, GRASP, GIVE, OPEN, CLOSE, RANDOM_MOVE, SENSING = 9001, 9002, 9003, 9004, 9005, 9006, 9007
 SUBTASK_NAMES: dict[int, str] = {
@@ -60,11 +62,13 @@ class DriveModel:
     step_overhead: float = 0.5  # per route step: RP waits for the DB pose to settle, RC call
     arrive_overhead: float = 1.0  # the final approach: about one correction near the goal
 
+    @raises(ValueError)
     def translate_time(self, distance: float) -> float:
         """Seconds to drive ``distance`` [m] straight (one RC motion)."""
         return _law_time(abs(distance), self.max_lin, self.acc_lin, self.kp_lin, self.min_lin,
                          self.pos_tol)
 
+    @raises(ValueError)
     def turn_time(self, angle: float) -> float:
         """Seconds to turn in place by ``angle`` [rad] (one RC motion)."""
         return _law_time(abs(angle), self.max_ang, self.acc_ang, self.kp_ang, self.min_ang,
@@ -153,6 +157,7 @@ def fleet_name(robot_id: int) -> str:
     return f"base_{robot_id - FLEET_IDS.start + 1:02d}"
 
 
+@raises(UnknownRobot)
 def base_profile(robot_id: int, name: str = "", holonomic: bool = False) -> RobotProfile:
     """The profile of a generic mobile base of the fleet: 0.45 m square, no arm (move,
     random_move, sensing), driven through tms_rc_pmove by the fleet's base_controller (its
@@ -171,7 +176,7 @@ def profile(robot_id: int) -> RobotProfile:
     ids otherwise."""
     try:
         rid = int(robot_id)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(inf)
         rid = None
     if rid in PROFILES:
         return PROFILES[rid]
@@ -184,6 +189,8 @@ def profile(robot_id: int) -> RobotProfile:
 
 def by_name(name: str) -> RobotProfile | None:
     """The profile whose DB name is ``name`` (a fleet base's too), or None."""
+    if not isinstance(name, str):
+        raise TypeError(f"a robot name is a string, got {type(name).__name__}")
     for p in PROFILES.values():
         if p.name == name:
             return p

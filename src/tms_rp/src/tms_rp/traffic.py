@@ -18,13 +18,14 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from tms_rp.grid_map import Poly, Rect, convex_hull, rect_polygon
-from tms_rp.planner import Footprint, Waypoint, wrap
+from tms_rp.grid_map import Poly, Rect, convex_hull, raises, rect_polygon
+from tms_rp.planner import Footprint, PlanError, Waypoint, wrap
 
 Pose = tuple[float, float, float]
 
 POS_STEP = 0.05  # m between footprint samples along a translation
 YAW_STEP = math.radians(5.0)  # rad between samples along a turn
+MAX_SAMPLES = 100_000  # per hop: 5 km
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,8 @@ def _samples(a: Pose, b: Pose) -> list[Pose]:
     d = math.dist(a[:2], b[:2])
     dth = wrap(b[2] - a[2])
     n = max(1, int(math.ceil(max(d / POS_STEP, abs(dth) / YAW_STEP))))
+    if n > MAX_SAMPLES:  # a hop of kilometres: no room has one, and it would take forever
+        raise PlanError(f"a route hop of {d:.3g} m: more than {MAX_SAMPLES} samples")
     return [(a[0] + (b[0] - a[0]) * k / n, a[1] + (b[1] - a[1]) * k / n, a[2] + dth * k / n)
             for k in range(1, n + 1)]
 
@@ -62,6 +65,7 @@ def _motion(pose: Pose, wp: Waypoint, holonomic: bool) -> list[Pose]:
     return _samples(pose, turned) + _samples(turned, (wp.x, wp.y, heading))
 
 
+@raises(PlanError)
 def sweep_ahead(pose: Pose, route: Sequence[Waypoint], index: int, footprint: Footprint,
                 holonomic: bool, lookahead: float) -> list[tuple[Poly, float]]:
     """Convex pieces of the area the robot sweeps from ``pose`` through ``route[index:]``, each
@@ -83,6 +87,7 @@ def sweep_ahead(pose: Pose, route: Sequence[Waypoint], index: int, footprint: Fo
     return pieces
 
 
+@raises(PlanError)
 def route_clearance(route: Sequence[Waypoint], footprint: Footprint, holonomic: bool,
                     other: Rect) -> float:
     """Smallest distance between the whole route's swept area and ``other``'s footprint."""
@@ -92,6 +97,7 @@ def route_clearance(route: Sequence[Waypoint], footprint: Footprint, holonomic: 
     return min(other.distance_to_polygon(poly) for poly, _ in pieces)
 
 
+@raises(PlanError)
 def find_blocker(pose: Pose, route: Sequence[Waypoint], index: int, footprint: Footprint,
                  holonomic: bool, others: Iterable[Rect], block_margin: float,
                  lookahead: float, planned: dict[int, float] | None = None) -> Blocker | None:

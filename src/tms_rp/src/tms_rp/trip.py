@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import threading
 
 
@@ -19,7 +20,8 @@ class TripMeter:
         self._lock = threading.Lock()
 
     def add(self, robot: str, x: float, y: float) -> None:
-        if not (math.isfinite(x) and math.isfinite(y)):
+        # not math.isfinite: that raises OverflowError for an int beyond float64
+        if not (abs(x) <= sys.float_info.max and abs(y) <= sys.float_info.max):
             return
         with self._lock:
             last = self._last.get(robot)

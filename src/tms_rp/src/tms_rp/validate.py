@@ -9,6 +9,7 @@ with :class:`tms_rp.commands.RobotPlanning`.
 from __future__ import annotations
 
 import math
+import reprlib
 from collections.abc import Collection, Mapping
 from typing import Any
 
@@ -34,9 +35,12 @@ def _label(command: int) -> str:
 
 
 def _known(items: Mapping[int, Any] | Collection[int]) -> str:
+    def text(v: Any) -> str:
+        return v if isinstance(v, str) else reprlib.repr(v)
+
     if isinstance(items, Mapping):
-        return ", ".join(f"{k} {v}" for k, v in sorted(items.items()))
-    return ", ".join(str(k) for k in sorted(items))
+        return ", ".join(f"{text(k)} {text(v)}" for k, v in sorted(items.items()))
+    return ", ".join(text(k) for k in sorted(items))
 
 
 def _is_int(value: Any) -> bool:
@@ -62,12 +66,13 @@ def check_rp_cmd(command: Any, robot_id: Any, args: Any,
     e.g. names, are listed in the message). The message begins with the command and names the
     field (``robot_id``, ``command``, ``arg[i]``) and its value.
     """
-    what = _label(command) if _is_int(command) else f"command {command!r}"
+    # reprlib: a value nested 5000 deep has no repr (RecursionError); this one is cut short
+    what = _label(command) if _is_int(command) else f"command {reprlib.repr(command)}"
     if not _is_int(robot_id) or robot_id not in known_robots:
-        return f"{what}: unknown robot id {robot_id!r}: this planner drives " \
+        return f"{what}: unknown robot id {reprlib.repr(robot_id)}: this planner drives " \
                f"{_known(known_robots) or 'no robot'}"
     if not _is_int(command) or command not in known_commands:
-        return f"unknown command {command!r} for robot {robot_id} (known: " \
+        return f"unknown command {reprlib.repr(command)} for robot {robot_id} (known: " \
                f"{_known(known_commands) or 'none'})"
     if isinstance(args, str | bytes) or not hasattr(args, "__len__"):
         return f"{what}: arg must be a list of numbers, got {type(args).__name__}"
@@ -76,7 +81,7 @@ def check_rp_cmd(command: Any, robot_id: Any, args: Any,
     values: list[float] = []
     for i, a in enumerate(args):
         if isinstance(a, bool) or not isinstance(a, int | float):
-            return f"{what}: arg[{i}] = {a!r} is not a number"
+            return f"{what}: arg[{i}] = {reprlib.repr(a)} is not a number"
         try:
             v = float(a)
         except OverflowError:  # an int too big for a float

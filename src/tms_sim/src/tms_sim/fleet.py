@@ -75,15 +75,24 @@ def stations() -> list[dict[str, Any]]:
 
 
 def approach_pose(station: dict[str, Any], index: int) -> tuple[float, float, float]:
-    """The approach pose of the robot with 0-based ``index`` at ``station``."""
-    s = station["id"] % 10  # 1..4 along the wall
-    slot = (index + s) % SLOTS
-    y = station["y"] + (slot - (SLOTS - 1) / 2) * SLOT_SPACING
-    return (round(station["slot_x"], 3), round(y, 3), station["face"])
+    """The approach pose of the robot with 0-based ``index`` at ``station`` (one of
+    :func:`stations`); TypeError/ValueError for anything else."""
+    try:
+        s = station["id"] % 10  # 1..4 along the wall
+        slot = (index + s) % SLOTS
+        y = station["y"] + (slot - (SLOTS - 1) / 2) * SLOT_SPACING
+        return (round(station["slot_x"], 3), round(y, 3), station["face"])
+    except (KeyError, IndexError) as exc:
+        raise TypeError(f"approach_pose: not a station of stations(): no {exc}") from None
+    except OverflowError as exc:
+        raise ValueError(f"approach_pose: a number beyond float64: {exc}") from None
 
 
 def start_pose(index: int, n: int) -> tuple[float, float, float]:
     """Start pose of robot ``index`` of ``n``: a grid over the hall's open rows."""
+    for what, v, hi in (("n", n, MAX_ROBOTS), ("index", index, MAX_ROBOTS - 1)):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+            raise ValueError(f"start_pose: {what} {v!r} must be an integer 0..{hi}")
     rows = len(START_ROWS)
     cols = math.ceil(n / rows)
     col, row = divmod(index, rows)
@@ -157,6 +166,8 @@ def seed_data(n: int, base: dict[str, Any] | None = None) -> dict[str, Any]:
     """The database seed sim_worlds/seeds/fleet_<n>.yaml: the hall, its robots with their
     capabilities and start poses, the stations with every robot's approach pose, the racks;
     sensors, tasks and subtasks copied from tms_db's own seed, plus the fleet tasks."""
+    if base is not None and not isinstance(base, dict):
+        raise TypeError(f"seed_data: base must be a seed dict, got {type(base).__name__}")
     base = base if base is not None else _base_seed()
     names = fleet_names(n)
     robots = []

@@ -15,8 +15,13 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
 
 
 def encode_png(rgb: np.ndarray, level: int = 6) -> bytes:
-    """An 8-bit RGB PNG of an (H, W, 3) uint8 array."""
-    a = np.ascontiguousarray(rgb, dtype=np.uint8)
+    """An 8-bit RGB PNG of an (H, W, 3) uint8 array; ValueError/TypeError for anything else."""
+    if isinstance(level, bool) or not isinstance(level, int) or not -1 <= level <= 9:
+        raise ValueError(f"zlib level must be an integer -1..9, got {level!r}")
+    try:
+        a = np.ascontiguousarray(rgb, dtype=np.uint8)
+    except OverflowError as exc:  # a value no uint8 holds (numpy refuses, not wraps)
+        raise ValueError(f"not an 8-bit image: {exc}") from None
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
         raise ValueError(f"expected an (H, W, 3) image, got shape {a.shape}")
     h, w = a.shape[:2]
@@ -28,7 +33,17 @@ def encode_png(rgb: np.ndarray, level: int = 6) -> bytes:
 
 
 def decode_png(data: bytes) -> np.ndarray:
-    """Decode a PNG written by ``encode_png`` (8-bit RGB, filter 0) back to (H, W, 3); for tests."""
+    """Decode a PNG written by ``encode_png`` (8-bit RGB, filter 0) back to (H, W, 3); for tests.
+    ValueError for bytes that are not such a PNG, TypeError for what is not bytes."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise TypeError(f"a PNG is bytes, got {type(data).__name__}")
+    try:
+        return _decode_png(bytes(data))
+    except (struct.error, zlib.error) as exc:  # cut short, or not zlib data
+        raise ValueError(f"not a PNG of encode_png: {exc}") from None
+
+
+def _decode_png(data: bytes) -> np.ndarray:
     if not data.startswith(PNG_SIGNATURE):
         raise ValueError("not a PNG")
     pos, idat, w, h = len(PNG_SIGNATURE), b"", 0, 0

@@ -19,6 +19,7 @@ called).
 from __future__ import annotations
 
 import math
+import sys
 import xmlrpc.client
 from collections.abc import Callable
 
@@ -29,8 +30,9 @@ LEASE = 2.0  # s of sim time a renewal covers; a restart jumps the clock forward
 def resume_time(value: object) -> float:
     """The sim time a respawned bridge starts its clock at, from :data:`CLOCK_PARAM`'s value;
     ValueError naming the value if it is not a finite number >= 0."""
+    # a range, not math.isfinite: that raises OverflowError for an int beyond float64
     if isinstance(value, bool) or not isinstance(value, int | float) or \
-            not math.isfinite(value) or value < 0:
+            not 0 <= value <= sys.float_info.max:
         raise ValueError(f"{CLOCK_PARAM} = {value!r} is not a sim time (a number >= 0 s)")
     return float(value)
 
@@ -43,7 +45,7 @@ class ClockLease:
     """
 
     def __init__(self, store: Callable[[float], None], lease: float = LEASE) -> None:
-        if not (isinstance(lease, int | float) and math.isfinite(lease) and lease > 0):
+        if not (isinstance(lease, int | float) and 0 < lease <= sys.float_info.max):
             raise ValueError(f"clock lease {lease!r} must be a positive number of seconds")
         self.store = store
         self.lease = float(lease)

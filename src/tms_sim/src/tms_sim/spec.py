@@ -9,6 +9,7 @@ import ast
 import math
 import operator
 import os
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,29 +62,34 @@ def _eval_expr(node: ast.AST) -> float:
 
 def number(value: object, where: str) -> float:
     """A finite float from a YAML number or a pi expression such as ``-pi/2``."""
+    shown = reprlib.repr(value)  # cut short: a list nested 5000 deep has no repr at all
     if isinstance(value, bool):
-        raise SpecError(f"{where}: {value!r} is not a number")
+        raise SpecError(f"{where}: {shown} is not a number")
     if isinstance(value, int | float):
-        out = float(value)
+        try:
+            out = float(value)
+        except OverflowError:  # an int beyond float64
+            out = math.inf
     elif isinstance(value, str):
         try:
             out = _eval_expr(ast.parse(value.strip(), mode="eval"))
-        except (SyntaxError, ValueError, ZeroDivisionError):
-            raise SpecError(f"{where}: {value!r} is not a number or pi expression") from None
+        except (SyntaxError, ValueError, ZeroDivisionError, OverflowError, RecursionError,
+                MemoryError):  # MemoryError, RecursionError: ast.parse of "(((((...", 1e5 deep
+            raise SpecError(f"{where}: {shown} is not a number or pi expression") from None
     else:
-        raise SpecError(f"{where}: {value!r} is not a number")
+        raise SpecError(f"{where}: {shown} is not a number")
     if not math.isfinite(out):
-        raise SpecError(f"{where}: {value!r} is not finite")
+        raise SpecError(f"{where}: {shown} is not finite")
     return out
 
 
 def numbers(value: object, n: int, where: str, *, positive: bool = False) -> tuple[float, ...]:
     """A tuple of exactly ``n`` numbers."""
     if not isinstance(value, list | tuple) or len(value) != n:
-        raise SpecError(f"{where}: expected a list of {n} numbers, got {value!r}")
+        raise SpecError(f"{where}: expected a list of {n} numbers, got {reprlib.repr(value)}")
     out = tuple(number(v, f"{where}[{i}]") for i, v in enumerate(value))
     if positive and any(v <= 0 for v in out):
-        raise SpecError(f"{where}: every value must be positive, got {value!r}")
+        raise SpecError(f"{where}: every value must be positive, got {reprlib.repr(value)}")
     return out
 
 
@@ -121,6 +127,8 @@ def _read_yaml(path: Path, what: str) -> dict:
         raise SpecError(f"{what} file {path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         raise SpecError(f"{what} file {path}: not valid YAML: {exc}") from None
+    except RecursionError:  # PyYAML's composer recurses once per level of nesting
+        raise SpecError(f"{what} file {path}: nested too deeply") from None
     if not isinstance(data, dict):
         raise SpecError(f"{what} file {path}: expected a mapping at the top level")
     return data
@@ -508,7 +516,9 @@ def scenario_names() -> list[str]:
 
 def scenario_path(name_or_path: str | os.PathLike) -> Path:
     """The file of a scenario given by name (sim_worlds/scenarios/<name>.yaml) or path."""
-    text = str(name_or_path)
+    if not isinstance(name_or_path, str | os.PathLike):  # str() would make a name of anything
+        raise SpecError(f"a scenario is a name or a path, got {type(name_or_path).__name__}")
+    text = os.fspath(name_or_path)
     if not text:
         raise SpecError("empty scenario name")
     p = Path(text)
