@@ -125,3 +125,27 @@ def test_cancel_running_run_preempts_its_machine():
         time.sleep(0.005)
     assert sched.cancel(run.run_id)[0]
     assert run.done.wait(10) and run.state == "preempted"
+
+
+def test_run_threads_are_kept_for_the_next_runs_and_survive_a_failing_run():
+    threads: list[threading.Thread] = []  # the objects, kept: an ident may be reused
+    calls = []
+
+    def execute(run: Run):
+        threads.append(threading.current_thread())
+        calls.append(run.run_id)
+        if run.run_id == 1:
+            raise RuntimeError("an executor that fails")
+        return "succeeded", "ok"
+
+    sched = Scheduler(execute, lambda r: None)
+    first = make(sched, 2002)
+    assert first.done.wait(10)
+    assert first.state == "aborted"
+    # the robot's next runs, one after another, are taken by the thread already there
+    later = [make(sched, 2002) for _ in range(3)]
+    for run in later:
+        assert run.done.wait(10)
+    assert [r.state for r in later] == ["succeeded"] * 3
+    assert calls == [1, *(r.run_id for r in later)]
+    assert len(set(threads)) == 1, threads

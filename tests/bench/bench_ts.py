@@ -7,8 +7,12 @@ this process and measures:
   2. per-subtask overhead in a series of 100 subtasks (p50 gap between calls; target <= 0.3 ms),
      beside an upstream-smach_ros-style ServiceState (wait_for_service + a new connection a call);
   3. parse + build of a 10 000-subtask string (us a subtask; target <= 50 us; linear: 1k vs 10k);
-  4. the original's way: emit a script file and run it as a new Python process (ratio to 1).
-No assertions: it prints a table. The machine is shared and noisy; read medians, not maxima.
+  4. the original's way: emit a script file and run it as a new Python process (ratio to 1);
+  5. a bare built series of 100 rp_cmd states run in this process, smach's log lines routed to
+     rospy as the node and emitted scripts do (``route_smach_logs_to_rospy()``), against the
+     same with smach's logging off (target <= 0.3 ms a state; the ratio shows what logging costs).
+No assertions: it prints a table, each figure beside its target and its baseline from the same
+run. The machine is shared and noisy; read medians, not maxima (and note the load average).
 """
 from __future__ import annotations
 
@@ -122,6 +126,35 @@ def bench_upstream_style_series(rospy, rp: InstantRp, n: int, reps: int) -> list
     return gaps
 
 
+def bench_bare_series(rp: InstantRp, n: int, reps: int, logs: str) -> list[float]:
+    """Gaps between the calls of a built series of ``n`` ServiceStates (no observer: no
+    events, journal or introspection), with smach's log lines routed to rospy as shipped
+    (``logs="rospy"``) or dropped (``"off"``). Restores the bench's routing after."""
+    from tms_ts import builder, rpn
+    from tms_ts.smach_compat import route_smach_logs_to_rospy, smach
+
+    saved = (smach.loginfo, smach.logwarn, smach.logdebug, smach.logerr)
+    if logs == "rospy":
+        route_smach_logs_to_rospy()
+    else:
+        def drop(_msg: str) -> None:
+            pass
+
+        smach.set_loggers(drop, drop, drop, drop)
+    try:
+        tree = rpn.parse(series_rpn(n))
+        gaps = []
+        for _ in range(reps):
+            machine = builder.build(tree, 2002, {9001: "move"}, call_timeout=10.0)
+            rp.arrivals.clear()
+            assert machine.sm.execute() == "succeeded"
+            a = list(rp.arrivals)
+            gaps += [b - x for x, b in zip(a, a[1:], strict=False)]
+        return gaps
+    finally:
+        smach.set_loggers(*saved)
+
+
 def bench_parse_build(n: int, reps: int) -> float:
     """Median seconds a subtask to parse and build an n-subtask series."""
     from tms_ts import builder, rpn
@@ -183,6 +216,8 @@ def main() -> int:
         latency = bench_request_latency(rospy, rp, log, 100)
         ours = bench_series(rospy, rp, log, 8100, 10)
         upstream = bench_upstream_style_series(rospy, rp, 100, 3)
+        bare_off = bench_bare_series(rp, 100, 5, "off")
+        bare_logged = bench_bare_series(rp, 100, 5, "rospy")
         pb_1k = bench_parse_build(1000, 5)
         pb_10k = bench_parse_build(10000, 3)
         original = bench_original_way(rp, 5, tmp)
@@ -196,9 +231,14 @@ def main() -> int:
          f"original way {statistics.median(original) * ms:.0f} ms",
          f"{statistics.median(original) / pct(latency, .5):.0f}x faster"),
         ("request -> first rp_cmd call (p90)", f"{pct(latency, .9) * ms:.2f} ms", "", "", ""),
-        ("per-subtask overhead, series of 100 (p50)", f"{pct(ours, .5) * ms:.3f} ms", "<= 0.3 ms",
-         f"upstream-style {pct(upstream, .5) * ms:.3f} ms",
+        ("per-subtask overhead, series of 100 (p50)", f"{pct(ours, .5) * ms:.3f} ms",
+         "<= 0.3 ms, >= 10x", f"upstream-style {pct(upstream, .5) * ms:.3f} ms",
          f"{pct(upstream, .5) / pct(ours, .5):.1f}x faster"),
+        ("per-subtask overhead, series of 100 (p90)", f"{pct(ours, .9) * ms:.3f} ms", "",
+         f"upstream-style {pct(upstream, .9) * ms:.3f} ms", ""),
+        ("bare series of 100, smach logs to rospy (p50)", f"{pct(bare_logged, .5) * ms:.3f} ms",
+         "<= 0.3 ms", f"smach logging off {pct(bare_off, .5) * ms:.3f} ms",
+         f"{pct(bare_logged, .5) / pct(bare_off, .5):.2f}x logging off"),
         ("parse + build, 10 000 subtasks", f"{pb_10k * us:.1f} us/subtask", "<= 50 us",
          f"1 000 subtasks {pb_1k * us:.1f} us/subtask",
          f"{pb_10k / pb_1k:.2f} (1.0 = linear)"),
@@ -207,7 +247,7 @@ def main() -> int:
     for row in [HEADER, tuple("-" * w for w in widths), *rows]:
         print(" | ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
     print(f"\n{len(latency)} requests, {len(ours)} series gaps, {len(original)} script processes; "
-          f"{os.cpu_count()} cores")
+          f"{os.cpu_count()} cores; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 

@@ -318,9 +318,15 @@ class RosReporter:
         self.status(run, run.state, [], done, total, run.message or run.state,
                     at=instant_of(run))
         if run.state in FINAL_STATES:
-            log = rospy.loginfo if run.state == "succeeded" else rospy.logwarn
-            log("run %d (task %d on robot %d) %s: %s", run.run_id, run.task_id, run.robot_id,
-                run.state, run.message)
+            self.log(rospy.loginfo if run.state == "succeeded" else rospy.logwarn,
+                     "run %d (task %d on robot %d) %s: %s", run.run_id, run.task_id,
+                     run.robot_id, run.state, run.message)
+
+    def log(self, log: Any, text: str, *args: Any) -> None:
+        """Log a run's line from the publisher's thread, in order with its statuses: a log
+        line (console, file, /rosout) costs ~0.3 ms of the interpreter, which a request would
+        otherwise take from its run's way to the first rp_cmd."""
+        self.out.call(lambda: log(text, *args))
 
     def event(self, run: Run, label: str, command: int, args: list[float], event: str,
               message: str, duration: float) -> None:
@@ -467,7 +473,7 @@ class TaskSchedulerNode:
         except DbError as exc:
             got = Accepted(0, f"database error: {exc}", 0, req.robot_id)
         if got.result:
-            rospy.loginfo(got.message)
+            self.reporter.log(rospy.loginfo, "%s", got.message)
         else:
             rospy.logwarn("request for task %d rejected: %s", req.task_id, got.message)
         return ts_reqResponse(result=got.result, message=got.message, run_id=got.run_id,

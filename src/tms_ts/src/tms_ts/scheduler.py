@@ -1,8 +1,9 @@
 """The run queue of the task scheduler: priority, then arrival; one run at a time per robot.
 
-Runs for different robots execute concurrently, each in a thread of its own; runs for the same
-robot wait their turn. There is no fixed number of slots, and a finished run always frees its
-robot (the original's worker slots were never freed). ROS-free.
+Runs for different robots execute concurrently, each in a thread of its own (threads are kept
+for the next runs: see :class:`_Workers`); runs for the same robot wait their turn. There is no
+fixed number of slots, and a finished run always frees its robot (the original's worker slots
+were never freed). ROS-free.
 """
 from __future__ import annotations
 
@@ -12,15 +13,68 @@ import itertools
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 _log = logging.getLogger("tms_ts.scheduler")
 
+# seconds an idle run thread waits for another run before it ends
+WORKER_IDLE = 60.0
+
 QUEUED, RUNNING, SUCCEEDED, ABORTED, PREEMPTED = (
     "queued", "running", "succeeded", "aborted", "preempted")
 FINAL_STATES = (SUCCEEDED, ABORTED, PREEMPTED)
+
+
+class _Workers:
+    """Threads that execute runs, kept for the next ones.
+
+    A new thread waits for its first time slice behind whatever else runs (on two busy cores,
+    1-4 ms: Linux places a new task after the running ones), a waiting thread is woken in ~10 us;
+    a request's first rp_cmd comes ~4 ms after it arrives, so runs are handed to a waiting
+    thread when there is one. A thread that has waited :data:`WORKER_IDLE` s ends.
+    """
+
+    def __init__(self, work: Callable[[Run], None]) -> None:
+        self._work = work
+        self._cond = threading.Condition()
+        self._jobs: deque[Run] = deque()
+        self._idle = 0
+
+    def run(self, run: Run, from_worker: bool = False) -> None:
+        """Execute ``run`` in a waiting thread, or a new one. ``from_worker``: called by a run
+        thread about to finish, which takes the run itself when it is done."""
+        with self._cond:
+            self._jobs.append(run)
+            if from_worker:
+                return
+            if self._idle >= len(self._jobs):
+                self._cond.notify()
+                return
+        threading.Thread(target=self._loop, name=f"tms_ts_run_{run.run_id}",
+                         daemon=True).start()
+
+    def _loop(self) -> None:
+        me = threading.current_thread()
+        while True:
+            with self._cond:
+                self._idle += 1
+                until = time.monotonic() + WORKER_IDLE
+                while not self._jobs:
+                    left = until - time.monotonic()
+                    if left <= 0:
+                        self._idle -= 1
+                        return
+                    self._cond.wait(left)
+                self._idle -= 1
+                run = self._jobs.popleft()
+            me.name = f"tms_ts_run_{run.run_id}"  # for logs and profiles
+            try:
+                self._work(run)
+            except Exception:  # noqa: BLE001 - the thread stays to take the robot's next run
+                _log.exception("run %s: its thread failed", run.run_id)
 
 
 @dataclass
@@ -71,6 +125,7 @@ class Scheduler:
         self._ids = itertools.count(1)
         self._closed = False
         self._held = 0
+        self._workers = _Workers(self._work)
         self.keep_ended = 1000  # ended runs kept for get() / cancel() answers
 
     def new_run_id(self) -> int:
@@ -215,7 +270,7 @@ class Scheduler:
             for robot_id in robots:
                 self._dispatch(robot_id)
 
-    def _dispatch(self, robot_id: int) -> None:
+    def _dispatch(self, robot_id: int, from_worker: bool = False) -> None:
         with self._lock:
             if self._held or robot_id in self._busy or not self._queues.get(robot_id):
                 return
@@ -224,8 +279,7 @@ class Scheduler:
             run.state = RUNNING
             run.started_at, run.started_wall = self._clock(), time.time()
         self._notify(run)
-        threading.Thread(target=self._work, args=(run,), name=f"tms_ts_run_{run.run_id}",
-                         daemon=True).start()
+        self._workers.run(run, from_worker)
 
     def _work(self, run: Run) -> None:
         try:
@@ -244,7 +298,7 @@ class Scheduler:
             prune = len(self._runs) > self.keep_ended + 100
         run.done.set()
         self._notify(run)
-        self._dispatch(run.robot_id)
+        self._dispatch(run.robot_id, from_worker=True)  # this thread takes the robot's next run
         if prune:  # memory stays flat however many runs pass; the journal keeps them all
             self.forget_ended(self.keep_ended)
 
