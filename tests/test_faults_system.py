@@ -8,8 +8,10 @@ to tests/figures.py (``make faults`` prints them).
 The bridge case runs the simulated system (fast mode, no recording); the master cases the
 task-scheduler bringup (DB, scheduler) on a master of its own -- one the test restarts (roscore,
 then a bare rosmaster on the same port), and one the bringup started itself -- robot planning
-being the rp_cmd double as a process of its own. ROS-free tests cover the bridge's clock lease
-and the bringup's supervisor deciding to restart or to give up.
+being the rp_cmd double as a process of its own. A Ctrl-C of ``roslaunch tms_ts.launch`` mid-run
+(every node signalled at once) must leave the run's end in the journal as the status gave it.
+ROS-free tests cover the bridge's clock lease and the bringup's supervisor deciding to restart
+or to give up.
 """
 from __future__ import annotations
 
@@ -532,6 +534,81 @@ def test_the_master_the_bringup_started_is_started_again_when_it_dies(tmp_path):
                        recovery_s=recovered, outcome="master and nodes restarted",
                        reason="bringup: the ROS master the bringup started died",
                        next="succeeded", journal="intact")
+    finally:
+        ts.stop()
+        _kill_strays(uri)
+
+
+# ----------------------------------------------------------------------------- Ctrl-C mid-run
+
+class LaunchedTs(TsSystem):
+    """``roslaunch tms_bringup tms_ts.launch`` as a user starts it (no recording), on a master
+    it starts itself at ``uri``; robot planning, clients and the journal as in TsSystem."""
+
+    def start(self) -> LaunchedTs:
+        self.bringup = subprocess.Popen(
+            ["roslaunch", "tms_bringup", "tms_ts.launch", f"db_path:={self.tmp / 'db.sqlite'}",
+             f"artifact_dir:={self.tmp / 'artifacts'}", "record:=false"], env=_env(self.uri),
+            stdout=self.log.open("wb"), stderr=subprocess.STDOUT, start_new_session=True)
+        return self
+
+
+def _node_pid(uri: str, name: str) -> int:
+    """The pid of a node of the master at ``uri``, asked over the node's own XML-RPC API."""
+    api = _master_call(uri, "lookupNode", name)
+    code, msg, pid = xmlrpc.client.ServerProxy(api).getPid("/tms_pytest_faults")
+    assert code == 1, msg
+    return int(pid)
+
+
+@pytest.mark.timeout(180)
+def test_ctrl_c_of_a_launch_mid_run_journals_the_end_its_status_gave(tmp_path):
+    """Every node signalled at once (the DB first, then the scheduler, then roslaunch, which
+    signals each again): the DB serves on for its grace, the scheduler journals the end of the
+    run it was executing before stopping the robot, so the journal holds the end that
+    `request --wait` printed from the status topic, not the next start's "scheduler
+    restarted"; and the launch ends before roslaunch escalates to SIGTERM."""
+    uri = f"http://127.0.0.1:{free_port()}"  # no master there: roslaunch starts its own
+    ts = LaunchedTs(uri, tmp_path)
+    try:
+        ts.start()
+        ts.start_rp("--delay", "600")  # robot planning that holds the run in flight
+        wait_for(lambda: {"/tms_ts_master", "/tms_db/journal_write", "/rp_cmd"}
+                 <= _services(uri), 90, interval=0.1, what=f"the launch up\n{ts.tail()}")
+        client, client_log = ts.request_waiting(*MOVE, str(SMARTPAL))
+        run = wait_for(lambda: _accepted_in(client_log.read_text()), 60, interval=0.1,
+                       what="the run accepted")
+        wait_for(lambda: "move started" in client_log.read_text() and
+                 ts.journal(run)["state"] == "running", 30, interval=0.1,
+                 what=f"run {run}'s rp_cmd call in flight and journalled")
+        nodes = [_node_pid(uri, n) for n in ("/tms_db_manager", "/tms_ts_master")]
+        t_int = time.perf_counter()
+        for pid in nodes:  # roslaunch starts each node in a process group of its own
+            os.killpg(pid, signal.SIGINT)
+        os.killpg(ts.bringup.pid, signal.SIGINT)  # Ctrl-C in roslaunch's terminal
+        code = ts.bringup.wait(60)  # a hang guard: roslaunch escalates after 15 s a node
+        stopped = time.perf_counter() - t_int
+        log = ts.log.read_text(errors="replace")
+        assert code == 0, log[-3000:]
+        assert "escalating" not in log, log[-3000:]  # every node ended on SIGINT
+        client.wait(30)  # the master is gone: the client has what it will get
+        said = client_log.read_text()
+        said_end = f"request: run {run} aborted: "
+        assert client.returncode == 1 and said_end in said, said
+        reason = said.split(said_end, 1)[1].splitlines()[0]
+        assert reason == "task scheduler shut down", said
+        row = ts.journal(run)
+        assert (row["state"], row["message"]) == ("aborted", reason), (row, log[-3000:])
+        assert row["ended"], row
+        # the DB's grace saw the scheduler's last write
+        assert "tms_db_manager: SIGINT: serving journal writes" in log, log[-3000:]
+        grace = log.split("tms_db_manager: shutting down after a ", 1)[1].split()
+        assert int(grace[3].lstrip("(")) >= 1, grace[:6]
+        figures.record("fault", "Ctrl-C of tms_ts.launch mid-run", outcome="aborted",
+                       reason=reason, stopped_s=stopped, db_grace_s=float(grace[0]),
+                       journal="the status's end")
+        print(f"\nCtrl-C mid-run: launch ended {stopped:.1f} s after SIGINT, the DB's grace "
+              f"{grace[0]} s; run {run} journalled aborted: {reason}")
     finally:
         ts.stop()
         _kill_strays(uri)
