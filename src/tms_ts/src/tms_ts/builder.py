@@ -16,11 +16,11 @@ import gc
 import math
 import re
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tms_ts import rpn
+from tms_ts import clocks, rpn
 from tms_ts.containers import OUTCOMES, parallel, series
 from tms_ts.rpn import Parallel, RpnError, Series, Subtask
 from tms_ts.smach_compat import smach
@@ -118,10 +118,14 @@ def plan(tree: rpn.Node, names: dict[int, str]) -> Plan:
     The root is always a series: a lone subtask or a parallel block becomes its only child.
     Raises :class:`~tms_ts.rpn.RpnError` for unbound placeholders, bad ids, empty blocks and
     trees over :data:`tms_ts.rpn.LIMITS` (SMACH executes and preempts nested containers
-    recursively, so depth is bounded here even for trees made by hand).
+    recursively, so depth is bounded here even for trees made by hand); TypeError for
+    ``names`` that is not a mapping.
     """
     if not isinstance(tree, Subtask | Series | Parallel):
         raise RpnError(f"not a task tree node: {type(tree).__name__}")
+    if not isinstance(names, Mapping):
+        raise TypeError(f"names must be a mapping of subtask id -> name, "
+                        f"not {type(names).__name__}")
     rpn.check_limits(tree)
     label = _Labeller()
     root = Block(False, None)
@@ -155,13 +159,21 @@ def plan(tree: rpn.Node, names: dict[int, str]) -> Plan:
 
 def series_transitions(labels: list[str], index: int) -> dict[str, str]:
     """Transitions of the ``index``-th state of a series with these child labels."""
+    if isinstance(labels, str | bytes) or not isinstance(labels, Sequence):
+        raise TypeError(f"labels must be a list of labels, not {type(labels).__name__}")
+    if isinstance(index, bool) or not isinstance(index, int):
+        raise TypeError(f"index must be an integer, not {type(index).__name__}")
+    if not 0 <= index < len(labels):
+        shown = index if abs(index) <= INT32_MAX else "beyond int32"
+        raise ValueError(f"index {shown} is not a state of a series of {len(labels)}")
     if index + 1 < len(labels):
         return {"succeeded": labels[index + 1]}
     return {"succeeded": "succeeded", "aborted": "aborted"}
 
 
 def build(tree: rpn.Node, robot_id: int, names: dict[int, str], *, service_name: str = "rp_cmd",
-          observer: Any = None, wait_timeout: float = 5.0, call_timeout: float = 60.0) -> Machine:
+          observer: Any = None, wait_timeout: float | None = 5.0,
+          call_timeout: float | None = 60.0) -> Machine:
     """Build the SMACH machine of a bound task tree for ``robot_id``.
 
     ``names`` maps subtask ids to DB names (for labels). Every leaf becomes
@@ -173,6 +185,15 @@ def build(tree: rpn.Node, robot_id: int, names: dict[int, str], *, service_name:
     if isinstance(robot_id, bool) or not isinstance(robot_id, int) or not (
             0 <= robot_id <= INT32_MAX):
         raise ValueError(f"robot_id {robot_id!r} is not a valid id")
+    if not isinstance(service_name, str) or not service_name:
+        raise ValueError(f"service_name {service_name!r:.60} is not a service name")
+    for what, value in (("wait_timeout", wait_timeout), ("call_timeout", call_timeout)):
+        # what ServiceState accepts (None: no bound), checked here so that a bad one is a
+        # ValueError/TypeError (ServiceState raises smach's InvalidStateError, or OverflowError
+        # for 10**400)
+        seconds = 0.0 if value is None else clocks.real(value, what, "a number of seconds")
+        if math.isnan(seconds) or seconds < 0:
+            raise ValueError(f"{what} {seconds!r} must be a number of seconds >= 0 or None")
 
     def leaf_state(label: str, leaf: Subtask) -> Any:
         request = rp_cmdRequest(leaf.subtask_id, robot_id, [float(a) for a in leaf.args])

@@ -37,14 +37,25 @@ def name_of(clock: object) -> str:
     return SIM if getattr(clock, "clock_name", WALL) == SIM else WALL
 
 
-def _number(value: object, what: str) -> float:
-    """``value`` as a float; TypeError for a non-number, ValueError beyond float64's range."""
+def real(value: object, what: str, kind: str = "a number") -> float:
+    """``value`` as a float, NaN and infinities kept (the caller decides on those): TypeError
+    for anything but a real number (a bool is not one, nor a numeric string), ValueError for
+    one beyond float64's range (``10**400``, whose ``float()`` would raise OverflowError).
+    ``what`` names the argument in the message, ``kind`` what it should be.
+
+    The one number check of tms_ts's public functions."""
+    if type(value) is float:
+        return value  # the usual case, checked cheaply
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{what}: a number of seconds, not {type(value).__name__}")
+        raise TypeError(f"{what}: {kind}, not {type(value).__name__}")
     try:
         return float(value)
     except OverflowError:
         raise ValueError(f"{what}: beyond float64's range") from None
+
+
+def _number(value: object, what: str) -> float:
+    return real(value, what, "a number of seconds")
 
 
 def is_sim_stamp(stamp: float) -> bool:

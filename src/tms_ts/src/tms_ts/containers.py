@@ -17,6 +17,7 @@ smach 2.5.0 pitfalls handled here:
 from __future__ import annotations
 
 import threading
+from collections.abc import Mapping
 
 from tms_ts.smach_compat import smach
 
@@ -28,6 +29,9 @@ OUTCOMES = [SUCCEEDED, ABORTED, PREEMPTED]
 
 def parallel_outcome(child_outcomes: dict[str, str | None]) -> str:
     """The block's outcome from its children's: any abort wins, then any preempt."""
+    if not isinstance(child_outcomes, Mapping):
+        raise TypeError(f"child_outcomes must be a mapping of child label -> outcome, "
+                        f"not {type(child_outcomes).__name__}")
     values = list(child_outcomes.values())
     if values and all(v == SUCCEEDED for v in values):
         return SUCCEEDED

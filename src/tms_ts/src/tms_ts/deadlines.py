@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,11 +43,31 @@ class Deadlines:
 def _check_seconds(value: Any, what: str) -> float:
     try:
         seconds = float(value)
+    except OverflowError:  # an int beyond float64 (10**400)
+        raise DeadlineError(f"{what} is beyond float64's range") from None
     except (TypeError, ValueError):
-        raise DeadlineError(f"{what} {value!r} is not a number of seconds") from None
+        raise DeadlineError(f"{what} {value!r:.60} is not a number of seconds") from None
     if not math.isfinite(seconds) or seconds <= 0 or seconds > MAX_DEADLINE:
-        raise DeadlineError(f"{what} {value!r} must be > 0 and <= {MAX_DEADLINE:g} s")
+        raise DeadlineError(f"{what} {value!r:.60} must be > 0 and <= {MAX_DEADLINE:g} s")
     return seconds
+
+
+def _subtask_id(value: Any, what: str) -> int:
+    """``int(value)`` (as before: the DB's and a request's ids), DeadlineError if it has none."""
+    try:
+        return int(value)
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(inf)
+        raise DeadlineError(f"{what} {value!r:.60} is not a subtask id") from None
+
+
+def _db_seconds(subtask_id: Any, value: Any) -> float:
+    """``float(value)`` (as before: the DB's deadline is taken as it is), DeadlineError if it
+    has none."""
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise DeadlineError(f"db_deadlines[{subtask_id!r:.20}] is not a number of seconds") \
+            from None
 
 
 def critical_path(tree: rpn.Node, cost: Callable[[int, Subtask], float]) -> float:
@@ -81,17 +101,28 @@ def resolve(tree: rpn.Node, db_deadlines: dict[int, float], run_timeout: float =
     :data:`DEFAULT_SUBTASK_DEADLINE`. The run: ``run_timeout`` if > 0, else the subtask
     deadlines along the tree's longest path (series add up, parallel blocks take the longest).
     """
+    if not isinstance(tree, Subtask | rpn.Series | Parallel):
+        raise TypeError(f"tree must be a task tree node, not {type(tree).__name__}")
+    if not isinstance(db_deadlines, Mapping):
+        raise TypeError(f"db_deadlines must be a mapping of subtask id -> seconds, "
+                        f"not {type(db_deadlines).__name__}")
+    for what, seq in (("timeout_subtask_ids", override_ids),
+                      ("timeout_seconds", override_seconds)):
+        if isinstance(seq, str | bytes) or not isinstance(seq, Sequence):
+            raise TypeError(f"{what} must be a list, not {type(seq).__name__}")
     if len(override_ids) != len(override_seconds):
         raise DeadlineError(
             f"timeout_subtask_ids has {len(override_ids)} entries but timeout_seconds has "
             f"{len(override_seconds)}: give one deadline per subtask id")
-    per_type = {int(k): float(v) for k, v in db_deadlines.items()}
+    per_type = {_subtask_id(k, "db_deadlines key"): _db_seconds(k, v)
+                for k, v in db_deadlines.items()}
     used = {leaf.subtask_id for leaf in rpn.leaves(tree)}
     for i, (sid, seconds) in enumerate(zip(override_ids, override_seconds, strict=True)):
-        if int(sid) not in used:
+        sid = _subtask_id(sid, f"timeout_subtask_ids[{i}]")
+        if sid not in used:
             raise DeadlineError(f"timeout_subtask_ids[{i}] = {sid}: the task has no subtask "
                                 f"{sid} (it uses {', '.join(map(str, sorted(used)))})")
-        per_type[int(sid)] = _check_seconds(seconds, f"timeout_seconds[{i}]")
+        per_type[sid] = _check_seconds(seconds, f"timeout_seconds[{i}]")
     deadlines = Deadlines(per_type)
     if run_timeout:
         deadlines.run = _check_seconds(run_timeout, "run_timeout")

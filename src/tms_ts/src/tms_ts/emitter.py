@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import re
 
+from tms_ts import clocks
 from tms_ts.builder import INT32_MAX, Block, plan, series_transitions
 from tms_ts.rpn import Node, Subtask, format_number, to_rpn
 
@@ -33,8 +34,8 @@ MAX_LINE = 100
 
 def literal_number(value: float) -> str:
     """A number as a Python literal: integral values as ints (7001), others with repr; the
-    literal evaluates to exactly ``value`` (even -0.0)."""
-    value = float(value)
+    literal evaluates to exactly ``value`` (even -0.0). TypeError for a non-number."""
+    value = clocks.real(value, "literal_number: value")
     if not math.isfinite(value):
         raise ValueError(f"{value!r} is not a finite number")
     if value == 0 and math.copysign(1.0, value) < 0:
@@ -218,7 +219,8 @@ def emit(tree: Node, robot_id: int, names: dict[int, str], *, task_id: int | Non
     """The Python source of a standalone SMACH script running the bound ``tree``.
 
     Raises :class:`~tms_ts.rpn.RpnError` for unbound placeholders or bad ids (as
-    :func:`~tms_ts.builder.build` does) and ValueError for a bad robot or task id.
+    :func:`~tms_ts.builder.build` does), ValueError for a bad robot or task id and TypeError
+    for ``names`` that is not a mapping.
     """
     if isinstance(robot_id, bool) or not isinstance(robot_id, int) or not (
             0 <= robot_id <= INT32_MAX):

@@ -323,6 +323,8 @@ class Executor:
 
 def leaf_states(container: Any) -> dict[str, Any]:
     """Every leaf state of a machine by label (labels are unique across a machine)."""
+    if not callable(getattr(container, "get_children", None)):
+        raise TypeError(f"container must be a smach container, not {type(container).__name__}")
     out: dict[str, Any] = {}
     todo = [container]
     while todo:

@@ -64,10 +64,11 @@ import re
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from tms_ts import clocks
 from tms_ts.containers import OUTCOMES, ParallelContainer
 from tms_ts.smach_compat import smach
 
@@ -121,6 +122,8 @@ def encode_local_data(data: dict[str, Any] | None) -> str:
     (or lists/tuples of those) is accepted, so the pickle holds builtins only. ``None`` gives
     the pickle of ``{}``.
     """
+    if data is not None and not isinstance(data, Mapping):
+        raise TypeError(f"local_data must be a dict (or None), not {type(data).__name__}")
     plain: dict[str, Any] = {}
     for key, value in (data or {}).items():
         if not isinstance(key, str):
@@ -247,9 +250,12 @@ class Introspector:
                  clock: Callable[[], float] = time.monotonic,
                  log: Callable[[str], None] | None = None, root: str = ROOT,
                  keep_ended: int = KEEP_ENDED) -> None:
-        if isinstance(period, bool) or not isinstance(period, int | float) or not (
-                math.isfinite(period) and period > 0):
-            raise ValueError(f"period {period!r} must be a positive number of seconds")
+        try:
+            seconds = clocks.real(period, "period", "a positive number of seconds")
+        except TypeError:  # said below: a ValueError, as it always was
+            seconds = math.nan
+        if not (math.isfinite(seconds) and seconds > 0):
+            raise ValueError(f"period {period!r:.40} must be a positive number of seconds")
         _check_segment(root, "root")
         if isinstance(keep_ended, bool) or not isinstance(keep_ended, int) or not (
                 0 <= keep_ended <= MAX_KEEP_ENDED):
@@ -453,8 +459,9 @@ class Introspector:
                     left = self._next_beat - self._clock()
                     if left <= 0:
                         break
-                    # bounded by period so a test clock that jumps is noticed too
-                    self._cond.wait(min(left, self.period))
+                    # bounded by period so a test clock that jumps is noticed too (and by
+                    # threading's longest wait, for a period of centuries)
+                    self._cond.wait(min(left, self.period, threading.TIMEOUT_MAX))
                 gather = bool(self._queue) and not self._closed
             if gather:  # outside the lock: the run's callbacks go on queueing meanwhile
                 time.sleep(COALESCE)

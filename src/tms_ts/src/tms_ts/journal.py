@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from datetime import UTC, datetime
 from typing import Any
+
+from tms_ts import clocks
 
 _log = logging.getLogger("tms_ts.journal")
 
@@ -50,8 +53,15 @@ def now_iso() -> str:
 
 
 def iso_of(wall: float) -> str:
-    """A wall-clock time (``time.time()``) as the journal's ISO 8601 UTC text."""
-    return datetime.fromtimestamp(wall, UTC).isoformat(timespec="microseconds")
+    """A wall-clock time (``time.time()``) as the journal's ISO 8601 UTC text; TypeError for
+    a non-number, ValueError for one no date has (NaN, inf, beyond year 1..9999)."""
+    seconds = clocks.real(wall, "wall", "a number of seconds since 1970")
+    if not math.isfinite(seconds):
+        raise ValueError(f"wall {seconds!r} is not a time")
+    try:
+        return datetime.fromtimestamp(seconds, UTC).isoformat(timespec="microseconds")
+    except (OverflowError, OSError, ValueError):  # beyond datetime's years (or time_t)
+        raise ValueError(f"wall {seconds!r} is outside the years datetime can show") from None
 
 
 def request_json(request: Any, **extra: Any) -> str:
@@ -70,7 +80,10 @@ def request_json(request: Any, **extra: Any) -> str:
 
 def parse_request(text: str) -> dict[str, Any]:
     """The request dict back from the journal (JSON only: nothing is evaluated)."""
-    data = json.loads(text or "{}")
+    try:
+        data = json.loads(text or "{}")
+    except RecursionError:  # json's decoder recurses: arrays nested thousands deep
+        raise ValueError("journalled request is nested too deep to be a request") from None
     if not isinstance(data, dict):
         raise ValueError("journalled request is not a JSON object")
     return data
@@ -204,8 +217,16 @@ def recover(unfinished: Iterable[dict], resubmit: Callable[[dict], str | None],
     """
     requeued: list[int] = []
     aborted: list[int] = []
-    for row in unfinished:
-        run_id = int(row["run_id"])
+    rows, ids = list(unfinished), []
+    for i, row in enumerate(rows):  # all checked before any is handled: none or all are
+        if not isinstance(row, Mapping):
+            raise TypeError(f"unfinished[{i}] is a {type(row).__name__}, not a journal row")
+        try:
+            ids.append(int(row["run_id"]))
+        except (KeyError, TypeError, ValueError, OverflowError):
+            raise ValueError(f"unfinished[{i}] has no run id (run_id "
+                             f"{row.get('run_id')!r:.40})") from None
+    for row, run_id in zip(rows, ids, strict=True):
         if row.get("state") == "queued":
             why = resubmit(row)
             if why is None:

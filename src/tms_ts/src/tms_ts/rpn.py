@@ -35,11 +35,13 @@ emitter always apply :data:`LIMITS`.
 from __future__ import annotations
 
 import math
-import numbers
 import re
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from typing import Union
+
+from tms_ts import clocks
 
 __all__ = [
     "LIMITS", "MAX_ARGS", "MAX_DEPTH", "MAX_PARALLEL", "MAX_SUBTASKS", "MAX_TOKENS",
@@ -99,7 +101,25 @@ class Limits:
     token_chars: int | None = MAX_TOKEN_CHARS
     args: int | None = MAX_ARGS
 
+    def __post_init__(self) -> None:
+        _check_limits_fields(self)
 
+
+def _check_limits_fields(limits: object) -> None:
+    """RpnError unless ``limits`` is a :class:`Limits` whose bounds are None or ints >= 0 (a
+    Limits can be forged past its constructor, so :func:`check_limits` asks again)."""
+    if not isinstance(limits, Limits):
+        raise RpnError(f"limits must be an rpn.Limits, not {type(limits).__name__}")
+    for name in _LIMIT_NAMES:
+        value = getattr(limits, name, None)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                  or value < 0):
+            negative = isinstance(value, int) and not isinstance(value, bool)
+            got = "a negative integer" if negative else type(value).__name__
+            raise RpnError(f"limits.{name} must be None or an integer >= 0, not {got}")
+
+
+_LIMIT_NAMES = tuple(f.name for f in fields(Limits))
 LIMITS = Limits()
 NO_LIMITS = Limits(None, None, None, None, None, None)
 
@@ -159,7 +179,9 @@ def _width(item: Subtask | _Group) -> int:
 
 
 def format_number(value: float) -> str:
-    """A number as it is written in a task string: integral values without '.0'; else repr."""
+    """A number as it is written in a task string: integral values without '.0'; else repr.
+    TypeError for a non-number, ValueError for one beyond float64's range."""
+    value = clocks.real(value, "format_number: value")
     if value.is_integer() and abs(value) < 1e16:
         return str(int(value))
     return repr(float(value))
@@ -416,6 +438,7 @@ def check_limits(node: Node, limits: Limits = LIMITS) -> None:
     The error names the first subtask of the block that crosses the limit (its token and
     position when it came from a task string).
     """
+    _check_limits_fields(limits)
     depth, width, count = measure(node)
     if ((limits.depth is None or depth <= limits.depth)
             and (limits.parallel is None or width <= limits.parallel)
@@ -450,7 +473,11 @@ def check_limits(node: Node, limits: Limits = LIMITS) -> None:
                                "time (rpn.MAX_PARALLEL)", token_of(leaf), leaf.position)
         elif isinstance(item, Series):
             todo2.extend(reversed(item.children))
-    raise AssertionError("unreachable: a limit was crossed but not found")  # pragma: no cover
+    # no parallel block over it: the limit is below one subtask at a time (parallel=0)
+    inside = leaves(node)
+    raise RpnError(f"more than {limits.parallel} subtasks would run at the same time "
+                   "(rpn.MAX_PARALLEL)", token_of(inside[0]) if inside else "",
+                   inside[0].position if inside else 0)
 
 
 def _map_leaves(node: Node, fn) -> Node:
@@ -476,13 +503,20 @@ def bind(node: Node, values: dict[str, float]) -> Node:
     A placeholder without a (finite, numeric) value raises :class:`RpnError` naming it and its
     token.
     """
+    if not isinstance(node, Subtask | Series | Parallel):
+        raise RpnError(f"not a task tree node: {type(node).__name__}")
+    if not isinstance(values, Mapping):
+        raise RpnError(f"placeholder values must be a mapping (oid, uid, pid, rid -> number), "
+                       f"not {type(values).__name__}")
     checked: dict[str, float] = {}
     for name in placeholders(node):
         value = values.get(name)
         if value is None:
             continue  # reported with its token below
-        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
-        number = float(value) if ok else math.nan
+        try:
+            number = clocks.real(value, name)
+        except (TypeError, ValueError):  # not a number, or beyond float64: said below
+            number = math.nan
         if not math.isfinite(number):
             leaf = next(s for s in leaves(node) if name in s.args)
             raise RpnError(f"value {value!r} for placeholder {name!r} is not a finite number",
@@ -507,6 +541,8 @@ def bind(node: Node, values: dict[str, float]) -> Node:
 
 def token_of(leaf: Subtask) -> str:
     """The leaf's token as written in its task string (canonical form for hand-made leaves)."""
+    if not isinstance(leaf, Subtask):
+        raise RpnError(f"not a subtask block: {type(leaf).__name__}")
     return leaf.token or _token(leaf)
 
 

@@ -13,10 +13,12 @@ The capable robot with the lowest cost is chosen; ties go to the shorter path, t
 from __future__ import annotations
 
 import concurrent.futures
-from collections.abc import Callable, Sequence
+import math
+import threading
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from tms_ts import rpn
+from tms_ts import clocks, rpn
 from tms_ts.deadlines import critical_path
 
 # Estimates asked at once (one rp_estimate call per candidate).
@@ -80,7 +82,10 @@ def task_duration(tree: rpn.Node, estimate: Estimate) -> float:
     n = len(rpn.leaves(tree))
     if len(estimate.durations) != n:
         return estimate.duration
-    return critical_path(tree, lambda i, _leaf: max(0.0, estimate.durations[i]))
+    # floats: an int beyond float64 would overflow the sum (TypeError/ValueError instead)
+    durations = [clocks.real(d, f"estimate.durations[{i}]", "a number of seconds")
+                 for i, d in enumerate(estimate.durations)]
+    return critical_path(tree, lambda i, _leaf: max(0.0, durations[i]))
 
 
 def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
@@ -94,6 +99,12 @@ def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
     ``waiting(robot_id)`` is the seconds of work ahead on it. Raises :class:`SelectionError`
     when no robot can do the task, naming each robot's reason.
     """
+    if names is not None and not isinstance(names, Mapping):
+        raise TypeError(f"names must be a mapping of subtask id -> name, "
+                        f"not {type(names).__name__}")
+    timeout = clocks.real(timeout, "timeout", "a number of seconds")
+    if math.isnan(timeout):
+        raise ValueError("timeout is NaN, not a number of seconds")
     if not robots:
         raise SelectionError("no robot in the database")
     names = names or {}
@@ -126,7 +137,9 @@ def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
         pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="tms_ts_est")
         try:
             futures = {rid: pool.submit(ask, rid) for rid in trees}
-            done, _ = concurrent.futures.wait(futures.values(), timeout=timeout)
+            # beyond threading's longest wait (inf included): no bound
+            bound = timeout if timeout <= threading.TIMEOUT_MAX else None
+            done, _ = concurrent.futures.wait(futures.values(), timeout=bound)
             for rid, fut in futures.items():
                 cand = candidates[rid]
                 if fut not in done:

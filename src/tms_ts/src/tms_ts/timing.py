@@ -8,9 +8,17 @@ runs never mix their counts. ROS-free; the task scheduler node serves it as
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field
+
+from tms_ts import clocks
+
+
+class UnknownRun(KeyError, ValueError):
+    """A run id the timing control has no counts for (a KeyError, as it always was, and a
+    ValueError: a value the caller cannot use)."""
 
 
 @dataclass
@@ -86,7 +94,11 @@ class TimingControl:
             self._cond.notify_all()
 
     def judge(self, run_id: int, timeout: float) -> Judgement:
-        """Wait at most ``timeout`` s until the run's subtasks have all ended, then judge it."""
+        """Wait at most ``timeout`` s until the run's subtasks have all ended, then judge it
+        (``inf``: no bound; <= 0: judge at once)."""
+        timeout = clocks.real(timeout, "timeout", "a number of seconds")
+        if math.isnan(timeout):
+            raise ValueError("timeout is NaN, not a number of seconds")
         deadline = time.monotonic() + timeout
         with self._cond:
             if run_id not in self._runs:
@@ -99,13 +111,13 @@ class TimingControl:
                 remaining = deadline - time.monotonic()
                 if settled or remaining <= 0:
                     return self._judgement(counts, settled, timeout)
-                self._cond.wait(remaining)
+                self._cond.wait(min(remaining, threading.TIMEOUT_MAX))
 
     def _get(self, run_id: int) -> _RunCounts:
         try:
             return self._runs[run_id]
         except KeyError:
-            raise KeyError(f"timing control has no run {run_id}") from None
+            raise UnknownRun(f"timing control has no run {run_id!s:.60}") from None
 
     @staticmethod
     def _judgement(c: _RunCounts, settled: bool, timeout: float) -> Judgement:
