@@ -2,13 +2,24 @@
 from __future__ import annotations
 
 import math
+import reprlib
 
 import numpy as np
 
+from tms_sim.spec import finite_float
+
+
+def _finite(where: str, value: object) -> float:
+    """``value`` as a float; ValueError naming ``where`` if it is no finite number."""
+    out = finite_float(value)
+    if out is None:
+        raise ValueError(f"{where} must be a finite number, got {reprlib.repr(value)}")
+    return out
+
 
 def wrap(angle: float) -> float:
-    """An angle in (-pi, pi]."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
+    """An angle in (-pi, pi]; ValueError for one that is no finite number."""
+    a = math.fmod(_finite("wrap: angle", angle) + math.pi, 2.0 * math.pi)
     if a <= 0.0:
         a += 2.0 * math.pi
     return a - math.pi
@@ -26,29 +37,34 @@ class OdometryModel:
 
     def __init__(self, drift_per_m: float = 0.0, drift_per_rad: float = 0.0,
                  rng: np.random.Generator | None = None) -> None:
-        if not (math.isfinite(drift_per_m) and math.isfinite(drift_per_rad)) or \
-                drift_per_m < 0 or drift_per_rad < 0:
-            raise ValueError(f"odometry drift must be finite and >= 0, got {drift_per_m}, "
-                             f"{drift_per_rad}")
+        d, r = finite_float(drift_per_m), finite_float(drift_per_rad)
+        if d is None or r is None or d < 0 or r < 0:
+            raise ValueError(f"odometry drift must be finite and >= 0, got "
+                             f"{reprlib.repr(drift_per_m)}, {reprlib.repr(drift_per_rad)}")
         rng = rng if rng is not None else np.random.default_rng(0)
         signs = rng.choice((-1.0, 1.0), size=3)
-        self.k_trans = drift_per_m * signs[0]
-        self.k_rot = drift_per_rad * signs[1]
-        self.k_heading = drift_per_m * signs[2]  # rad per metre
+        self.k_trans = d * float(signs[0])
+        self.k_rot = r * float(signs[1])
+        self.k_heading = d * float(signs[2])  # rad per metre
         self.x = self.y = self.yaw = 0.0
         self.distance = 0.0  # true distance driven [m]
 
     def update(self, dx: float, dy: float, dyaw: float) -> None:
-        """Integrate one true displacement given in the base frame at the start of the step."""
+        """Integrate one true displacement given in the base frame at the start of the step.
+        ValueError (and no change) for a displacement that is no finite number or would make
+        the pose one."""
+        dx, dy = _finite("odometry dx", dx), _finite("odometry dy", dy)
+        dyaw = _finite("odometry dyaw", dyaw)
         ds = math.hypot(dx, dy)
-        self.distance += ds
         sx, sy = dx * (1.0 + self.k_trans), dy * (1.0 + self.k_trans)
         dth = dyaw * (1.0 + self.k_rot) + self.k_heading * ds
         mid = self.yaw + 0.5 * dth
         c, s = math.cos(mid), math.sin(mid)
-        self.x += c * sx - s * sy
-        self.y += s * sx + c * sy
-        self.yaw = wrap(self.yaw + dth)
+        x, y = self.x + (c * sx - s * sy), self.y + (s * sx + c * sy)  # as +=
+        if not math.isfinite(x + y + dth + ds):  # 1e308 m in: overflowed on the way
+            raise ValueError(f"odometry displacement ({dx}, {dy}, {dyaw}) is out of range")
+        self.x, self.y, self.yaw = x, y, wrap(self.yaw + dth)
+        self.distance += ds
 
 
 class ViconModel:
@@ -57,9 +73,9 @@ class ViconModel:
     def __init__(self, noise: float = 0.0, dropout: float = 0.0, rot_noise: float = 0.0,
                  rng: np.random.Generator | None = None) -> None:
         for name, v in (("noise", noise), ("rot_noise", rot_noise)):
-            if not math.isfinite(v) or v < 0:
+            if _finite(f"vicon {name}", v) < 0:
                 raise ValueError(f"vicon {name} must be finite and >= 0, got {v}")
-        if not (math.isfinite(dropout) and 0.0 <= dropout <= 1.0):
+        if not 0.0 <= _finite("vicon dropout", dropout) <= 1.0:
             raise ValueError(f"vicon dropout must be a probability in [0, 1], got {dropout}")
         self.noise, self.dropout, self.rot_noise = noise, dropout, rot_noise
         self.rng = rng if rng is not None else np.random.default_rng(0)

@@ -11,6 +11,7 @@ import operator
 import os
 import reprlib
 from dataclasses import dataclass, field
+from numbers import Real  # not `import numbers`: numbers() is a function here
 from pathlib import Path
 
 import yaml
@@ -58,6 +59,21 @@ def _eval_expr(node: ast.AST) -> float:
     if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
         return _OPS[type(node.op)](_eval_expr(node.operand))
     raise ValueError("not a number")
+
+
+def finite_float(value: object) -> float | None:
+    """``value`` as a float if it is a finite real number (an int or float, a numpy scalar; not a
+    bool, not an int beyond float64's range), else None. The number check of tms_sim's
+    arguments: it never raises, so a caller names the argument in its own error."""
+    if isinstance(value, float):  # the common case first: this is on the physics step's path
+        return value if math.isfinite(value) else None
+    if isinstance(value, bool) or not isinstance(value, Real):
+        return None
+    try:
+        out = float(value)  # an int beyond float64 (10**400) overflows; a Fraction too
+    except (OverflowError, ValueError, TypeError):
+        return None
+    return out if math.isfinite(out) else None
 
 
 def number(value: object, where: str) -> float:
@@ -450,10 +466,18 @@ def _unique(items: list, key: str, where: str) -> None:
         seen.add(v)
 
 
+def _exists(p: Path, what: str, file: bool = False) -> bool:
+    """``p.exists()`` (``p.is_file()``); a name the OS refuses (too long) is a SpecError."""
+    try:
+        return p.is_file() if file else p.exists()
+    except OSError as exc:  # ENAMETOOLONG is not one of the errors pathlib turns into False
+        raise SpecError(f"{what} {reprlib.repr(str(p))}: {exc.strerror or exc}") from None
+
+
 def load_world(path: str | os.PathLike | None = None) -> WorldSpec:
     """Read a world file (default sim_worlds/worlds/tms_room.yaml); SpecError says what is wrong."""
     p = Path(path) if path else default_world_path()
-    if p.suffix == "" and not p.exists():  # a bare name: sim_worlds/worlds/<name>.yaml
+    if p.suffix == "" and not _exists(p, "world"):  # a bare name: sim_worlds/worlds/<name>.yaml
         p = sim_worlds_dir() / "worlds" / f"{p}.yaml"
     data = _read_yaml(p, "world")
     src = str(p)
@@ -523,11 +547,11 @@ def scenario_path(name_or_path: str | os.PathLike) -> Path:
         raise SpecError("empty scenario name")
     p = Path(text)
     if p.suffix in (".yaml", ".yml") or os.sep in text:
-        if not p.is_file():
+        if not _exists(p, "scenario file", file=True):
             raise SpecError(f"scenario file {p} does not exist")
         return p
     p = sim_worlds_dir() / "scenarios" / f"{text}.yaml"
-    if not p.is_file():
+    if not _exists(p, "scenario", file=True):
         raise SpecError(f"unknown scenario {text!r} (known: {', '.join(scenario_names())}; "
                         "or give a path to a .yaml file)")
     return p

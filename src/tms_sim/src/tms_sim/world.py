@@ -13,6 +13,7 @@ Poses are position (x, y, z) and quaternion (x, y, z, w) in the world frame unle
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from tms_sim.spec import (
     ScenarioSpec,
     SpecError,
     WorldSpec,
+    finite_float,
     load_scenario,
     load_world,
 )
@@ -51,6 +53,10 @@ FOLLOW_BACK, FOLLOW_SIDE, FOLLOW_HEIGHT = 1.3, 0.9, 2.7
 FOLLOW_AHEAD, FOLLOW_TARGET_Z, FOLLOW_FOV = 0.4, 0.5, 55.0
 FOLLOW_MARGIN = 0.15  # the eye stays this far inside the room's walls [m]
 _ZERO3 = (0.0, 0.0, 0.0)
+# most physics steps one step() call takes: 69 sim minutes at 240 steps/s, over a minute of wall
+# time; a count beyond it (2**31) is a mistake that would block the caller for days
+MAX_STEPS = 10**6
+MAX_SOLVER_ITERATIONS = 1000
 
 
 class _Client(BulletClient):
@@ -76,20 +82,34 @@ def _box_dist(box: tuple[float, float, float, float], x: float, y: float) -> flo
 
 
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
-    """The quaternion (x, y, z, w) of a rotation by ``yaw`` about z."""
+    """The quaternion (x, y, z, w) of a rotation by ``yaw`` about z; SimError for a yaw that is
+    no finite number."""
+    _finite("yaw_quat: yaw", yaw)
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
 
 
 def quat_yaw(q: tuple[float, ...]) -> float:
-    """The yaw (rotation about z) of a quaternion (x, y, z, w)."""
-    x, y, z, w = q
+    """The yaw (rotation about z) of a quaternion (x, y, z, w); SimError for anything else."""
+    try:
+        x, y, z, w = q
+    except (TypeError, ValueError):
+        raise SimError(f"quat_yaw: {reprlib.repr(q)} is not a quaternion (x, y, z, w)") from None
+    _finite("quat_yaw", x, y, z, w)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _finite(where: str, *values: float) -> None:
+    """SimError naming ``where`` unless every value is a finite number (spec.finite_float)."""
     for v in values:
-        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-            raise SimError(f"{where}: {v!r} is not a finite number")
+        if finite_float(v) is None:
+            raise SimError(f"{where}: {reprlib.repr(v)} is not a finite number")
+
+
+def _count(where: str, value: object, lo: int, hi: int) -> int:
+    """``value`` if it is an int (not a bool) in lo..hi; SimError naming ``where`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise SimError(f"{where} {reprlib.repr(value)} must be an integer in {lo}..{hi}")
+    return value
 
 
 @dataclass
@@ -185,6 +205,11 @@ class SimWorld:
         if not 10.0 <= rate <= 10000.0:
             raise SimError(f"rate {rate} must lie in 10..10000 steps/s")
         _finite("cmd_timeout", cmd_timeout)
+        _finite("gravity", gravity)
+        # the seed goes to numpy's SeedSequence (any int >= 0); iterations to PyBullet (a C int)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise SimError(f"seed {reprlib.repr(seed)} must be an integer >= 0")
+        _count("solver_iterations", solver_iterations, 1, MAX_SOLVER_ITERATIONS)
         if isinstance(world, str | Path):
             world = load_world(world)
         if not isinstance(scenario, ScenarioSpec):
@@ -681,7 +706,8 @@ class SimWorld:
         return self._steps
 
     def step(self, n: int = 1) -> None:
-        """Advance the world by ``n`` physics steps."""
+        """Advance the world by ``n`` (0..MAX_STEPS) physics steps."""
+        _count("step: n", n, 0, MAX_STEPS)
         c = self._c
         for _ in range(n):
             t = self._steps * self.dt
@@ -1098,6 +1124,8 @@ class SimWorld:
         """An (H, W, 3) uint8 RGB image from a named camera (default 'overview'), rendered with
         PyBullet's software renderer. width/height 0 = the camera's own size.
         ``follow/<robot>`` is :meth:`follow_camera` of that robot."""
+        if not isinstance(camera, str):
+            raise SimError(f"render camera {reprlib.repr(camera)} must be a camera name")
         name = camera or "overview"
         cam = self.world.cameras.get(name)
         if cam is None and name.startswith(FOLLOW_PREFIX) \

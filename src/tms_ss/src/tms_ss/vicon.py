@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import math
 import re
+import reprlib
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
+from numbers import Integral, Real
 from typing import Any
 
 __all__ = [
@@ -31,17 +34,38 @@ class ConfigError(ValueError):
     """A parameter value the node cannot use (names the parameter and the entry)."""
 
 
+def _real(name: str, value: object) -> float:
+    """``value`` as a float: TypeError unless a real number (not a bool), ValueError for an int
+    beyond float64's range (float() of it would raise OverflowError). NaN and inf pass."""
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a number, got {reprlib.repr(value)}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{name} {reprlib.repr(value)} is beyond float64's range") from None
+
+
+def _integer(name: str, value: object) -> int:
+    """``value`` as an int: TypeError unless an integer (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer, got {reprlib.repr(value)}")
+    return int(value)
+
+
 def parse_subjects(value: Any, param: str = "~subjects") -> dict[str, int]:
     """A subject -> DB id map, checked: ROS names; ids of persons, robots, furniture, objects."""
     if not isinstance(value, Mapping) or not value:
-        raise ConfigError(f"{param} must be a non-empty map subject: id, got {value!r}")
+        raise ConfigError(f"{param} must be a non-empty map subject: id, got "
+                          f"{reprlib.repr(value)}")
     out: dict[str, int] = {}
     seen: dict[int, str] = {}
     for subject, ident in value.items():
         if not isinstance(subject, str) or not _NAME.match(subject):
-            raise ConfigError(f"{param}: subject {subject!r} is not a valid ROS name")
+            raise ConfigError(f"{param}: subject {reprlib.repr(subject)} is not a valid ROS "
+                              "name")
         if isinstance(ident, bool) or not isinstance(ident, int):
-            raise ConfigError(f"{param}: {subject}: id {ident!r} is not an integer")
+            raise ConfigError(f"{param}: {subject}: id {reprlib.repr(ident)} is not an "
+                              "integer")
         if not 1000 <= ident <= 9999 or ident // 1000 not in TRACKABLE:
             raise ConfigError(
                 f"{param}: {subject}: id {ident} is not a person (1xxx), robot (2xxx), "
@@ -54,10 +78,13 @@ def parse_subjects(value: Any, param: str = "~subjects") -> dict[str, int]:
 
 
 def quaternion_to_rpy(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (fixed axes x, y, z; REP 103) of a quaternion (need not be unit)."""
+    """Roll, pitch, yaw (fixed axes x, y, z; REP 103) of a quaternion (need not be unit).
+    TypeError for a component that is no number, ValueError for one without an orientation."""
+    given = (x, y, z, w)  # as given, for the message
+    x, y, z, w = (_real(f"quaternion {k}", v) for k, v in zip("xyzw", given, strict=True))
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"quaternion ({x}, {y}, {z}, {w}) has no orientation")
+        raise ValueError(f"quaternion ({', '.join(map(str, given))}) has no orientation")
     x, y, z, w = x / n, y / n, z / n, w / n
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
@@ -73,8 +100,13 @@ def yaw_of(x: float, y: float, z: float, w: float) -> float:
 def compose_planar(base: tuple[float, float, float], pose: tuple[float, float, float]
                    ) -> tuple[float, float, float]:
     """(x, y, yaw) of ``pose`` given in a frame whose planar pose is ``base``."""
-    bx, by, bth = base
-    x, y, th = pose
+    try:
+        (bx, by, bth), (x, y, th) = base, pose
+    except (TypeError, ValueError):
+        raise TypeError("compose_planar: base and pose must each be (x, y, yaw)") from None
+    bx, by, bth, x, y, th = (_real(f"compose_planar {k}", v) for k, v in
+                             zip(("base x", "base y", "base yaw", "x", "y", "yaw"),
+                                 (bx, by, bth, x, y, th), strict=True))
     c, s = math.cos(bth), math.sin(bth)
     yaw = math.atan2(math.sin(bth + th), math.cos(bth + th))
     return bx + c * x - s * y, by + s * x + c * y, yaw
@@ -82,10 +114,13 @@ def compose_planar(base: tuple[float, float, float], pose: tuple[float, float, f
 
 def pose_record(entity_id: int, sensor: int, x: float, y: float, z: float, rr: float,
                 rp: float, ry: float, place: int = PLACE_ROOM, state: int = 1) -> dict[str, Any]:
-    """A current-data record of a pose in the room (type/name left to the database)."""
-    return {"id": int(entity_id), "sensor": int(sensor), "x": float(x), "y": float(y),
-            "z": float(z), "rr": float(rr), "rp": float(rp), "ry": float(ry),
-            "place": int(place), "state": int(state)}
+    """A current-data record of a pose in the room (type/name left to the database). Ids are
+    integers, pose values numbers (a non-finite one is kept: :meth:`Batcher.offer` drops it)."""
+    rec: dict[str, Any] = {k: _integer(k, v) for k, v in
+                           (("id", entity_id), ("sensor", sensor))}
+    rec.update((k, _real(k, v)) for k, v in zip(POSE_FIELDS, (x, y, z, rr, rp, ry), strict=True))
+    rec.update(place=_integer("place", place), state=_integer("state", state))
+    return rec
 
 
 @dataclass
@@ -107,10 +142,10 @@ class Batcher:
     def __init__(self, period: float = 0.1, max_age: float = 1.0, min_move: float = 0.001,
                  min_turn: float = 0.001) -> None:
         for name, v in (("period", period), ("max_age", max_age)):
-            if not (math.isfinite(v) and v > 0):
+            if not (math.isfinite(_real(f"batching {name}", v)) and v > 0):
                 raise ConfigError(f"batching {name} {v!r} must be a positive number")
         for name, v in (("min_move", min_move), ("min_turn", min_turn)):
-            if not (math.isfinite(v) and v >= 0):
+            if not (math.isfinite(_real(f"batching {name}", v)) and v >= 0):
                 raise ConfigError(f"batching {name} {v!r} must be >= 0")
         self.period, self.max_age = period, max_age
         self.min_move, self.min_turn = min_move, min_turn
@@ -118,7 +153,20 @@ class Batcher:
         self._last_flush = self._next_due = -math.inf
 
     def offer(self, key: Any, record: dict[str, Any]) -> bool:
-        """Keep ``record`` as ``key``'s newest; False (ignored) if a number in it is not finite."""
+        """Keep ``record`` (a :func:`pose_record`) as ``key``'s newest; False (ignored) if a
+        number in it is not finite. TypeError for a record that is no map, ValueError for one
+        without the pose fields or with one that is no number (a flush compares them)."""
+        if not isinstance(record, Mapping):
+            raise TypeError(f"Batcher.offer: record must be a map, got {type(record).__name__}")
+        missing = [f for f in POSE_FIELDS if f not in record]
+        if missing:
+            raise ValueError(f"Batcher.offer: record has no {', '.join(missing)}")
+        for f in POSE_FIELDS:
+            v = record[f]
+            if isinstance(v, bool) or not isinstance(v, Real):
+                raise ValueError(f"Batcher.offer: record {f} {reprlib.repr(v)} is not a number")
+            if isinstance(v, int) and abs(v) > sys.float_info.max:  # beyond float64
+                return False
         if any(isinstance(v, float) and not math.isfinite(v) for v in record.values()):
             return False
         self._entries.setdefault(key, _Entry()).pending = record
@@ -149,7 +197,10 @@ class Batcher:
         return any(old.get(k) != v for k, v in new.items() if k not in POSE_FIELDS)
 
     def flush(self, t: float) -> list[dict[str, Any]]:
-        """The records to write now (possibly none); marks them written at ``t``."""
+        """The records to write now (possibly none); marks them written at ``t`` (a finite
+        number: a NaN or infinite one would stop the schedule for good)."""
+        if not math.isfinite(_real("Batcher.flush: t", t)):
+            raise ValueError(f"Batcher.flush: t {t!r} is not finite")
         self._last_flush = t
         # keep to the rate on average: the next flush is one period after the one due now,
         # unless the input paused for longer than a period

@@ -11,6 +11,7 @@ outcome is read from the journal as well (a restarted scheduler ends the runs it
 from __future__ import annotations
 
 import argparse
+import reprlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -70,14 +71,32 @@ class VocabularySource:
                       key=lambda e: e.id)
 
 
+def _kind(kind: object) -> None:
+    """CliError unless ``kind`` is one of KINDS."""
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise CliError(f"{reprlib.repr(kind)} is not a kind of id (kinds: {', '.join(KINDS)})")
+
+
+def _option(option: object) -> None:
+    """CliError unless ``option`` (what a message names) is a str."""
+    if not isinstance(option, str):
+        raise CliError(f"an option name is a str, got {type(option).__name__}")
+
+
 def parse_ref(value: str, option: str) -> int | str:
     """``'2002'`` -> 2002, ``'smartpal5_1'`` -> ``'smartpal5_1'``; CliError for empty or
-    negative values."""
+    negative values or a value that is no str."""
+    _option(option)
+    if not isinstance(value, str):
+        raise CliError(f"{option}: an id or name is a str, got {type(value).__name__}")
     text = value.strip()
     if not text:
         raise CliError(f"{option}: empty value")
     if text.lstrip("+-").isdigit():
-        number = int(text)
+        try:
+            number = int(text)
+        except ValueError:  # "+-1", "²" (a digit to isdigit), beyond 4300 digits
+            raise CliError(f"{option}: {reprlib.repr(value)} is not an id") from None
         if number < 0:
             raise CliError(f"{option}: {value!r} is negative; ids are 0 or positive")
         return number
@@ -85,7 +104,12 @@ def parse_ref(value: str, option: str) -> int | str:
 
 
 def check_id(ident: int, kind: str, option: str) -> int:
-    """``ident`` if it lies in the id range of ``kind``; 0 (none/any) is allowed but for tasks."""
+    """``ident`` if it lies in the id range of ``kind``; 0 (none/any) is allowed but for tasks.
+    CliError for an unknown kind or an ident that is no int."""
+    _kind(kind)
+    _option(option)
+    if isinstance(ident, bool) or not isinstance(ident, int):
+        raise CliError(f"{option}: {reprlib.repr(ident)} is not an id (an integer)")
     _, ranges = KINDS[kind]
     if ident == 0 and kind != "task":
         return 0
@@ -103,6 +127,7 @@ def resolve_ref(value: str, kind: str, source: NameSource | None,
     Names are looked up in ``source`` (exact name or alias, then the NFKC-normalised form);
     CliError when none, or several entities of the best-fitting type, answer to the name.
     """
+    _kind(kind)
     option = option or f"--{kind}"
     ref = parse_ref(value, option)
     if isinstance(ref, int):

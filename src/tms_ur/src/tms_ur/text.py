@@ -13,6 +13,7 @@ matches overlap the longest wins.
 from __future__ import annotations
 
 import re
+import reprlib
 import unicodedata
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -79,6 +80,8 @@ class Entity:
 
 def task_placeholders(rpn: str) -> frozenset[str]:
     """Placeholders used as subtask arguments in an RPN string (``9001$oid 9003$uid +``)."""
+    if not isinstance(rpn, str):
+        raise TypeError(f"an RPN string is a str, got {type(rpn).__name__}")
     found = set()
     for token in rpn.split():
         found.update(arg for arg in token.split("$")[1:] if arg in PLACEHOLDERS)
@@ -86,29 +89,58 @@ def task_placeholders(rpn: str) -> frozenset[str]:
 
 
 def split_list(value: Any) -> tuple[str, ...]:
-    """``'a;b; c'`` or a sequence of strings -> ``('a', 'b', 'c')`` (empty parts dropped)."""
+    """``'a;b; c'`` or a sequence of strings -> ``('a', 'b', 'c')`` (empty parts dropped).
+    TypeError for anything else (a sequence's items may be numbers too, made strings)."""
     if value is None:
         return ()
-    parts = value.split(";") if isinstance(value, str) else [str(v) for v in value]
+    if isinstance(value, str):
+        parts = value.split(";")
+    elif isinstance(value, Iterable) and not isinstance(value, bytes | bytearray | Mapping):
+        parts = []
+        for v in value:
+            # str() of a container would make a name of its repr (none at all, nested deep)
+            if isinstance(v, bool) or not isinstance(v, str | int | float):
+                raise TypeError(f"a list of names holds {reprlib.repr(v)}, not a name")
+            parts.append(str(v))
+    else:
+        raise TypeError(f"a list of names is a ';'-separated str or a sequence of str, got "
+                        f"{type(value).__name__}")
     return tuple(p.strip() for p in parts if p and p.strip())
 
 
 def entity_from_record(record: Mapping[str, Any]) -> Entity:
     """An :class:`Entity` from a dict with id, type, name and optionally note/aliases, tag/tags,
-    etcdata/rpn. Raises ValueError naming the missing or bad field."""
+    etcdata/rpn. Raises ValueError naming the missing or bad field (TypeError for a record
+    that is no map)."""
+    if not isinstance(record, Mapping):
+        raise TypeError(f"an entity record is a map, got {type(record).__name__}")
     for key in ("id", "type", "name"):
-        if key not in record or record[key] in (None, ""):
-            raise ValueError(f"entity record {dict(record)!r} has no {key!r}")
+        if key not in record or _empty(record[key]):
+            # reprlib: a record nested deep has no repr at all
+            raise ValueError(f"entity record {reprlib.repr(dict(record))} has no {key!r}")
     try:
         ident = int(record["id"])
-    except (TypeError, ValueError):
-        raise ValueError(f"entity record field 'id' is not an integer: {record['id']!r}") from None
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(inf)
+        raise ValueError(f"entity record field 'id' is not an integer: "
+                         f"{reprlib.repr(record['id'])}") from None
+    for key in ("type", "name"):
+        if isinstance(record[key], bool) or not isinstance(record[key], str | int | float):
+            raise ValueError(f"entity record field {key!r} is not a name: "
+                             f"{reprlib.repr(record[key])}")
     aliases = split_list(record.get("aliases", record.get("note")))
     tags = split_list(record.get("tags", record.get("tag")))
     kind = str(record["type"]).strip().lower()
     # Only a task's etcdata is an RPN string (furniture keeps approach poses there).
-    rpn = str(record.get("rpn", record.get("etcdata")) or "") if kind == "task" else ""
+    rpn = (record.get("rpn", record.get("etcdata")) or "") if kind == "task" else ""
+    if not isinstance(rpn, str):
+        raise ValueError(f"entity record {ident}: the RPN (etcdata) is not a str: "
+                         f"{reprlib.repr(rpn)}")
     return Entity(ident, kind, str(record["name"]).strip(), aliases, tags, rpn)
+
+
+def _empty(value: object) -> bool:
+    """None or ''; ``value in (None, "")`` would compare a numpy array elementwise."""
+    return value is None or (isinstance(value, str) and value == "")
 
 
 def normalise(text: str) -> str:
@@ -203,9 +235,16 @@ class Vocabulary:
     def from_tmsdb(cls, msgs: Iterable[Any]) -> Vocabulary:
         """Build from ``tms_msg_db/Tmsdb`` messages (anything with id, type, name, note, tag,
         etcdata attributes): aliases from ``note``, tags from ``tag``, a task's RPN from
-        ``etcdata``."""
-        records = [{"id": m.id, "type": m.type, "name": m.name, "note": m.note, "tag": m.tag,
-                    "etcdata": m.etcdata} for m in msgs]
+        ``etcdata``. TypeError naming the message that lacks one."""
+        if isinstance(msgs, str | bytes) or not isinstance(msgs, Iterable):
+            raise TypeError(f"Tmsdb messages come as a sequence, got {type(msgs).__name__}")
+        records = []
+        for i, m in enumerate(msgs):
+            try:
+                records.append({k: getattr(m, k) for k in
+                                ("id", "type", "name", "note", "tag", "etcdata")})
+            except AttributeError as exc:
+                raise TypeError(f"msgs[{i}] is not a Tmsdb message: {exc}") from None
         return cls(records)
 
     def of_role(self, role: str) -> list[Entity]:
