@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import threading
 from collections.abc import Callable
 
 SIM, WALL = "sim", "wall"
@@ -52,6 +53,15 @@ def real(value: object, what: str, kind: str = "a number") -> float:
         return float(value)
     except OverflowError:
         raise ValueError(f"{what}: beyond float64's range") from None
+
+
+def wait_bound(value: object, what: str = "timeout") -> float:
+    """``value`` as the seconds a wait may last: a finite number (<= 0 means at once) no larger
+    than threading's longest wait; TypeError/ValueError otherwise (every wait has a bound)."""
+    seconds = real(value, what, "a number of seconds")
+    if not -threading.TIMEOUT_MAX <= seconds <= threading.TIMEOUT_MAX:  # NaN fails too
+        raise ValueError(f"{what}: {seconds!r} s is not a bound for a wait")
+    return seconds
 
 
 def _number(value: object, what: str) -> float:

@@ -13,8 +13,6 @@ The capable robot with the lowest cost is chosen; ties go to the shorter path, t
 from __future__ import annotations
 
 import concurrent.futures
-import math
-import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -102,9 +100,7 @@ def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
     if names is not None and not isinstance(names, Mapping):
         raise TypeError(f"names must be a mapping of subtask id -> name, "
                         f"not {type(names).__name__}")
-    timeout = clocks.real(timeout, "timeout", "a number of seconds")
-    if math.isnan(timeout):
-        raise ValueError("timeout is NaN, not a number of seconds")
+    timeout = clocks.wait_bound(timeout)
     if not robots:
         raise SelectionError("no robot in the database")
     names = names or {}
@@ -137,9 +133,7 @@ def choose(robots: Sequence[RobotInfo], tree_for: Callable[[int], rpn.Node],
         pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="tms_ts_est")
         try:
             futures = {rid: pool.submit(ask, rid) for rid in trees}
-            # beyond threading's longest wait (inf included): no bound
-            bound = timeout if timeout <= threading.TIMEOUT_MAX else None
-            done, _ = concurrent.futures.wait(futures.values(), timeout=bound)
+            done, _ = concurrent.futures.wait(futures.values(), timeout=max(timeout, 0.0))
             for rid, fut in futures.items():
                 cand = candidates[rid]
                 if fut not in done:

@@ -8,7 +8,6 @@ runs never mix their counts. ROS-free; the task scheduler node serves it as
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -95,10 +94,8 @@ class TimingControl:
 
     def judge(self, run_id: int, timeout: float) -> Judgement:
         """Wait at most ``timeout`` s until the run's subtasks have all ended, then judge it
-        (``inf``: no bound; <= 0: judge at once)."""
-        timeout = clocks.real(timeout, "timeout", "a number of seconds")
-        if math.isnan(timeout):
-            raise ValueError("timeout is NaN, not a number of seconds")
+        (<= 0: judge at once)."""
+        timeout = clocks.wait_bound(timeout)
         deadline = time.monotonic() + timeout
         with self._cond:
             if run_id not in self._runs:
@@ -111,7 +108,7 @@ class TimingControl:
                 remaining = deadline - time.monotonic()
                 if settled or remaining <= 0:
                     return self._judgement(counts, settled, timeout)
-                self._cond.wait(min(remaining, threading.TIMEOUT_MAX))
+                self._cond.wait(remaining)
 
     def _get(self, run_id: int) -> _RunCounts:
         try:
