@@ -113,6 +113,28 @@ def forget_stale(name: str | None = None, timeout: float = 1.0) -> list[str]:
         return []  # no master (yet): nothing registered to clean
 
 
+def drop_new_params(rospy_node, before: set[str]) -> list[str]:
+    """Delete from the session's shared master every parameter namespace that appeared since
+    ``before`` (``get_param_names()`` then), and /use_sim_time; return what was deleted.
+
+    A launch file's nodes leave their private parameters on the master (roslaunch never deletes
+    them): a later test's node of the same name would read them, e.g. tms_ts_master's
+    ``~world_topic`` makes it wait for a simulator that is not there."""
+    new = set(rospy_node.get_param_names()) - before
+    spaces = {"/" + n.split("/")[1] for n in new if n.count("/") >= 2}
+    spaces |= {n for n in new if n.count("/") == 1}
+    spaces.discard("/roslaunch")
+    spaces.add("/use_sim_time")  # set by tms_sim.launch; later modules run on wall time
+    dropped = []
+    for space in sorted(spaces):
+        try:
+            rospy_node.delete_param(space)
+            dropped.append(space)
+        except KeyError:
+            pass
+    return dropped
+
+
 def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
            log: Path | None = None) -> subprocess.Popen:
     """Start ``rosrun pkg exe`` in its own process group; private params as _name:=value.

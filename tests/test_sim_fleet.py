@@ -23,7 +23,7 @@ import time
 
 import pytest
 from figures import count
-from rosutil import wait_for
+from rosutil import drop_new_params, wait_for
 from tms_system import StatusLog, TmsSystem
 
 N = 20
@@ -296,15 +296,7 @@ def fleet(rospy_node, tmp_path_factory):
         system.stop()
         # whole node namespaces: a dict the launch replaced (tms_ss_vicon's subjects) must not
         # be left empty for the next launch, which sets its own
-        spaces = {"/" + n.split("/")[1] for n in set(rospy_node.get_param_names()) - params_before
-                  if n.count("/") >= 2 and not n.startswith("/roslaunch/")}
-        for space in sorted(spaces):
-            try:
-                rospy_node.delete_param(space)
-            except KeyError:
-                pass
-        if rospy_node.has_param("/use_sim_time"):  # later modules run on wall time
-            rospy_node.delete_param("/use_sim_time")
+        drop_new_params(rospy_node, params_before)  # and /use_sim_time
 
 
 class Requests:
