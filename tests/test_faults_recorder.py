@@ -171,7 +171,10 @@ def test_recorder_sigkilled_mid_run(rospy_node, tmp_path):
         run2 = request(rospy, 8005, 2002, 7001)  # simple_task: the scheduler serves on
         assert run2.result == 1, run2.message
         final2 = log.final(run2.run_id, timeout=20)
-        journal = _journal(rospy, [run1.run_id, run2.run_id])
+        # the journal's writer gathers entries for up to 20 ms: the final status comes first
+        want = {run1.run_id: "succeeded", run2.run_id: "succeeded"}
+        journal = wait_for(lambda: (j := _journal(rospy, list(want))) == want and j, 10,
+                           interval=0.05, what=f"both runs ended in the journal: {want}")
     finally:
         if log is not None:
             log.close()

@@ -331,8 +331,10 @@ def test_db_killed_with_runs_queued_and_running_journal_intact(rospy_node, sim):
     # three moves of KXP to its start pose (where test 1 left it): short runs that read the DB
     # (poses, goal) and command RC (the final approach), the first one killed in the middle
     ids = [ok_request(rospy_node, KXP_HOME, KXP).run_id for _ in range(3)]
-    wait_for(lambda: journal()[0].get(ids[0], {}).get("state") == "running", 10,
-             interval=0.05, what=f"run {ids[0]} running (journal)")
+    # the journal's writer gathers entries for up to 20 ms: wait until it holds all three
+    wait_for(lambda: [journal()[0].get(i, {}).get("state") for i in ids]
+             == ["running", "queued", "queued"], 10, interval=0.05,
+             what=f"run {ids[0]} running and the others queued (journal)")
     snap_runs, snap_events = journal()
     rows_before = entity_rows(system.db_path)
     at_kill = [snap_runs.get(i, {}).get("state") for i in ids]
