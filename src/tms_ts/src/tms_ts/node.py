@@ -14,6 +14,7 @@ import threading
 import time
 import warnings
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import rospy
@@ -374,7 +375,10 @@ def default_artifact_dir() -> str:
 class TaskSchedulerNode:
     """Wires ROS services and topics to the :class:`~tms_ts.master.TaskMaster` core."""
 
-    def __init__(self) -> None:
+    def __init__(self, before_serving: Callable[[], object] | None = None) -> None:
+        """``before_serving``: called once the topics are advertised, before the services are
+        (the world gate: a recorder that holds the simulator until it is connected to every
+        publisher is then connected to ours before the first request can come)."""
         route_smach_logs_to_rospy(info_as_debug=True)  # per-transition info lines cost ~1 ms
         self.db = DbClient(rospy.get_param("~db_service", "tms_db_reader"),
                            timeout=float(rospy.get_param("~db_timeout", 2.0)))
@@ -422,6 +426,8 @@ class TaskSchedulerNode:
         else:
             threading.Thread(target=self._recover, name="tms_ts_recover", daemon=True,
                              args=(float(rospy.get_param("~journal_wait", 30.0)),)).start()
+        if before_serving is not None:
+            before_serving()
         self._services = [
             rospy.Service("tms_ts_master", ts_req, self.handle_request),
             rospy.Service("tms_ts/cancel", ts_cancel, self.handle_cancel),
@@ -531,8 +537,9 @@ def widen_listen_backlog(backlog: int = socket.SOMAXCONN) -> None:
 
 
 def wait_for_world() -> bool:
-    """Before advertising: wait (bounded) for the world on ``~world_topic`` (tms_ts.world_gate);
-    True if it came (or no topic is set), False if the bound passed (logged as an error)."""
+    """Before advertising the services: wait (bounded) for the world on ``~world_topic``
+    (tms_ts.world_gate); True if it came (or no topic is set), False if the bound passed
+    (logged as an error)."""
     from tms_msg_db.msg import WorldState
 
     try:
@@ -561,8 +568,8 @@ def wait_for_world() -> bool:
 
 def main() -> None:
     rospy.init_node("tms_ts_master")
-    wait_for_world()  # ~world_topic: serve only once the DB holds the room
-    TaskSchedulerNode()
+    # ~world_topic: serve only once the DB holds the room; the topics are up before
+    TaskSchedulerNode(before_serving=wait_for_world)
     widen_listen_backlog()  # the services exist now, so the TCPROS server is listening
     rospy.spin()
 
