@@ -153,6 +153,12 @@ def _figure(width: float, height: float):
     return fig
 
 
+def _label(text: object, limit: int = 60) -> str:
+    """``text`` as a figure shows it: literally (a task string's ``9001$oid ... $`` is not
+    mathtext: ``$`` escaped), on one line, at most ``limit`` characters."""
+    return _shorten(str(text), limit).replace("$", r"\$")
+
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=_DPI)
@@ -222,7 +228,8 @@ def map_figure(bag: BagRun) -> bytes | None:
         ax.add_patch(Polygon(_footprint(x, y, yaw, sx, sy), closed=True,
                              facecolor=(r, g, b, 0.55 * a), edgecolor=(r * 0.6, g * 0.6, b * 0.6),
                              linewidth=0.8, zorder=1))
-        ax.text(x, y, str(f.get("name", "")), fontsize=6, ha="center", va="center", zorder=2,
+        ax.text(x, y, _label(f.get("name", ""), 30), fontsize=6, ha="center", va="center",
+                zorder=2,
                 color="#222")
         xs.append(x)
         ys.append(y)
@@ -236,7 +243,7 @@ def map_figure(bag: BagRun) -> bytes | None:
         tx, ty = [p[1] for p in track], [p[2] for p in track]
         is_robot = subject in robots
         ax.plot(tx, ty, color=colours[subject], linewidth=2.0 if is_robot else 1.2, zorder=4,
-                label=f"{subject} (VICON)")
+                label=_label(f"{subject} (VICON)", 40))
         ax.plot(tx[0], ty[0], "o", color=colours[subject], markersize=7, zorder=5,
                 markeredgecolor="k")
         ax.plot(tx[-1], ty[-1], "s", color=colours[subject], markersize=7, zorder=5,
@@ -250,7 +257,7 @@ def map_figure(bag: BagRun) -> bytes | None:
         colour = colours.get(robot, "#555")
         tx, ty = [p[1] for p in track], [p[2] for p in track]
         ax.plot(tx, ty, "--", color=colour, linewidth=1.2, alpha=0.9, zorder=3,
-                label=f"{robot} (odometry)")
+                label=_label(f"{robot} (odometry)", 40))
         xs += [min(tx), max(tx)]
         ys += [min(ty), max(ty)]
     # marker legend entries without data
@@ -266,7 +273,7 @@ def map_figure(bag: BagRun) -> bytes | None:
     title = "room" if not world.get("world") else f"room {world.get('world')}"
     if world.get("scenario"):
         title += f" — scenario {world.get('scenario')}"
-    ax.set_title(title)
+    ax.set_title(_label(title, 80))
     ax.grid(True, linewidth=0.3, alpha=0.5)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     fig.tight_layout()
@@ -311,18 +318,19 @@ def timeline_figure(bag: BagRun, runs: Sequence[RunSummary]) -> bytes | None:
             size = next((fs for fs in (7.0, 6.0) if len(sub.label) * fs * 0.6 / 72 < inches),
                         None)
             if size is not None:
-                ax.text(left + width / 2, row_y, sub.label, ha="center", va="center",
+                ax.text(left + width / 2, row_y, _label(sub.label), ha="center", va="center",
                         fontsize=size, color="white", zorder=3, clip_on=True)
             else:
-                ax.text(left, row_y - 0.37, sub.label, ha="left", va="bottom", fontsize=6,
+                ax.text(left, row_y - 0.37, _label(sub.label), ha="left", va="bottom", fontsize=6,
                         zorder=3)
             if sub.outcome in ("aborted", "preempted") and sub.message:
-                ax.text(left + width + span_all * 0.004, row_y + 0.33, _shorten(sub.message),
-                        ha="left", va="center", fontsize=6.5, color="#a01010", zorder=3)
+                ax.text(left + width + span_all * 0.004, row_y + 0.33,
+                        _label(sub.message, _MSG_SHOWN), ha="left", va="center", fontsize=6.5,
+                        color="#a01010", zorder=3)
         ticks.append(top + (run.rows - 1) / 2)
-        name = f"run {run.run_id}: {run.task_name or run.task_id}"
-        who = run.robot or (str(run.robot_id) if run.robot_id else "")
-        tick_labels.append(f"{name}\n{who} — {run.outcome}")
+        name = _label(f"run {run.run_id}: {run.task_name or run.task_id}")
+        who = _label(run.robot or (str(run.robot_id) if run.robot_id else ""), 30)
+        tick_labels.append(f"{name}\n{who} — {_label(run.outcome, 20)}")
         y = top + run.rows + 0.35
     ax.set_yticks(ticks)
     ax.set_yticklabels(tick_labels, fontsize=7.5)
@@ -412,7 +420,8 @@ def frames_figure(frames: Sequence[Frame], title: str) -> tuple[bytes | None, li
             ax.text(0.5, 0.5, "frame could not be decoded", ha="center", va="center",
                     transform=ax.transAxes, fontsize=8)
             problems.append(f"{frame.caption}: {type(exc).__name__}: {exc}")
-        ax.set_title("\n".join(textwrap.wrap(frame.caption, 58)[:3]), fontsize=8, y=-0.16,
+        caption = "\n".join(textwrap.wrap(frame.caption, 58)[:3]).replace("$", r"\$")
+        ax.set_title(caption, fontsize=8, y=-0.16,
                      va="top")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
