@@ -840,6 +840,8 @@ def _long(lo: float, hi: float) -> typing.Callable[[object], bool]:
 # still sets each SWEEP value): a wait of up to 1e6 s is take's contract, and step(n) runs n
 # physics steps (~10 000 a second), up to MAX_STEPS; CALL_BOUND would call either a hang
 LONG_VALID: dict[str, dict[str, typing.Callable[[object], bool]]] = {
+    # judge waits up to its timeout for the subtasks of a run an earlier call started
+    "tms_ts.timing.TimingControl.judge": {"timeout": _long(1.0, 1e10)},
     "tms_sim.snapshots.SnapshotQueue.take": {"timeout": _long(0.05, 1e6)},
     "tms_sim.world.SimWorld.step": {"n": _long(5000, 10**6)},
 }
@@ -969,7 +971,9 @@ def test_hypothesis_any_arguments(dotted, workdir):
     ok = allowed(fn)
     n = 3 if dotted in SLOW else EXAMPLES
 
-    @settings(max_examples=n, deadline=None, database=None,
+    # make test draws the same examples on every clone (a failure there is reproducible, and
+    # a long shrink cannot surprise CI); make faults draws new ones each time
+    @settings(max_examples=n, deadline=None, database=None, derandomize=not figures.full(),
               suppress_health_check=list(HealthCheck))
     @given(arguments(dotted, fn))
     def run(kwargs):

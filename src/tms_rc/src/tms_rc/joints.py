@@ -10,6 +10,7 @@ for ``clock_guard`` wall seconds. Stop, pause and resume work from any thread.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 import xml.etree.ElementTree as ET
@@ -77,6 +78,12 @@ class JointGroup:
                  wall: Callable[[], float] = time.monotonic) -> None:
         if not joints:
             raise MotionError(f"{name}: a joint group needs at least one joint")
+        for what, value in (("tolerance", tolerance), ("settle_tolerance", settle_tolerance),
+                            ("speed", speed)):
+            # a comparison first: float() of an int beyond float64 raises OverflowError
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not 0 < value <= sys.float_info.max:
+                raise MotionError(f"{name}: {what} = {value!r:.40}: must be a positive number")
         self.name = name
         self.joints = list(joints)
         self.sup = supervision or Supervision()
