@@ -376,9 +376,10 @@ class TaskSchedulerNode:
     """Wires ROS services and topics to the :class:`~tms_ts.master.TaskMaster` core."""
 
     def __init__(self, before_serving: Callable[[], object] | None = None) -> None:
-        """``before_serving``: called once the topics are advertised, before the services are
-        (the world gate: a recorder that holds the simulator until it is connected to every
-        publisher is then connected to ours before the first request can come)."""
+        """``before_serving``: called once the topics are advertised, before the journal's
+        recovery and the services (the world gate: a recorder that holds the simulator until
+        it is connected to every publisher is then connected to ours before the first request
+        can come)."""
         route_smach_logs_to_rospy(info_as_debug=True)  # per-transition info lines cost ~1 ms
         self.db = DbClient(rospy.get_param("~db_service", "tms_db_reader"),
                            timeout=float(rospy.get_param("~db_timeout", 2.0)))
@@ -421,13 +422,13 @@ class TaskSchedulerNode:
         self._db_timeout = float(rospy.get_param("~db_timeout", 2.0))
         # requests are served only once the previous scheduler's runs are back in the queues
         self._recovered = threading.Event()
+        if before_serving is not None:
+            before_serving()  # before the recovery too: queued runs continue in today's world
         if store is None:
             self._recovered.set()
         else:
             threading.Thread(target=self._recover, name="tms_ts_recover", daemon=True,
                              args=(float(rospy.get_param("~journal_wait", 30.0)),)).start()
-        if before_serving is not None:
-            before_serving()
         self._services = [
             rospy.Service("tms_ts_master", ts_req, self.handle_request),
             rospy.Service("tms_ts/cancel", ts_cancel, self.handle_cancel),
