@@ -113,26 +113,46 @@ def forget_stale(name: str | None = None, timeout: float = 1.0) -> list[str]:
         return []  # no master (yet): nothing registered to clean
 
 
-def drop_new_params(rospy_node, before: set[str]) -> list[str]:
-    """Delete from the session's shared master every parameter namespace that appeared since
-    ``before`` (``get_param_names()`` then), and /use_sim_time; return what was deleted.
+# parameters every roscore has; a module that started the master finds only these before it
+ROSCORE_PARAMS = {"/run_id", "/rosdistro", "/rosversion"}
+
+
+def param_names(uri: str) -> set[str]:
+    """The parameter names on the master at ``uri``."""
+    import rosgraph
+
+    return set(rosgraph.Master("/tms_pytest_params", master_uri=uri).getParamNames())
+
+
+def drop_params_since(uri: str, before: set[str] | None) -> list[str]:
+    """Delete from the master at ``uri`` every parameter namespace that appeared since
+    ``before`` (``param_names`` then; None: the master was not up, so only a roscore's own
+    parameters count as before), and /use_sim_time; return what was deleted.
 
     A launch file's nodes leave their private parameters on the master (roslaunch never deletes
     them): a later test's node of the same name would read them, e.g. tms_ts_master's
     ``~world_topic`` makes it wait for a simulator that is not there."""
-    new = set(rospy_node.get_param_names()) - before
-    spaces = {"/" + n.split("/")[1] for n in new if n.count("/") >= 2}
-    spaces |= {n for n in new if n.count("/") == 1}
-    spaces.discard("/roslaunch")
+    import rosgraph
+
+    master = rosgraph.Master("/tms_pytest_params", master_uri=uri)
+    new = param_names(uri) - (ROSCORE_PARAMS if before is None else before)
+    spaces = {"/" + n.split("/")[1] for n in new}
+    spaces -= {"/roslaunch", *ROSCORE_PARAMS}
     spaces.add("/use_sim_time")  # set by tms_sim.launch; later modules run on wall time
     dropped = []
     for space in sorted(spaces):
         try:
-            rospy_node.delete_param(space)
+            master.deleteParam(space)
             dropped.append(space)
-        except KeyError:
+        except rosgraph.MasterError:  # not there
             pass
     return dropped
+
+
+def drop_new_params(rospy_node, before: set[str]) -> list[str]:
+    """:func:`drop_params_since` on this process's master, ``before`` from
+    ``rospy_node.get_param_names()``."""
+    return drop_params_since(os.environ["ROS_MASTER_URI"], before)
 
 
 def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
