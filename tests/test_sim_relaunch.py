@@ -30,7 +30,9 @@ def launch(tmp: Path, db: Path, log: Path) -> subprocess.Popen:
     out = open(log, "ab")  # noqa: SIM115 - handed to the child
     return subprocess.Popen(
         ["roslaunch", "tms_bringup", "tms_sim.launch", f"db_path:={db}", "realtime:=false",
-         f"artifact_dir:={tmp / 'artifacts'}", "snapshots:=false"],
+         f"artifact_dir:={tmp / 'artifacts'}", "snapshots:=false",
+         # what this test is about needs no bag and no 100 Hz VICON: less load, a faster run
+         "record:=false", "vicon_rate:=20"],
         stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=env)
 
 

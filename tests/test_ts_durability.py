@@ -276,7 +276,10 @@ def test_a_waiting_request_learns_how_a_restarted_scheduler_ended_its_run(rospy_
         rp.release()
     assert client.proc.returncode == 1, client.text
     assert f"request: run {run_id} aborted: scheduler restarted" in client.text, client.text
-    assert "the task scheduler restarted" in client.text or \
+    # it heard the end on the status topic from the new scheduler, or, noticing the restart
+    # first, read it from the journal
+    assert f"run {run_id}: aborted 0/0 - scheduler restarted" in client.text or \
+        "the task scheduler restarted" in client.text or \
         "the task scheduler (tms_ts_master) is gone" in client.text, client.text
     assert "did not finish" not in client.text and "Traceback" not in client.text
     # the done-when of issue 13: the real outcome within 10 s of the scheduler being back
