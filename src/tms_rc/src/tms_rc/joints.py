@@ -10,14 +10,13 @@ for ``clock_guard`` wall seconds. Stop, pause and resume work from any thread.
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-from tms_rc.motion import MotionError, Outcome, Supervision
+from tms_rc.motion import MotionError, Outcome, Supervision, check_positive
 
 __all__ = ["JointCommandError", "JointGroup", "JointLimit", "parse_urdf_limits"]
 
@@ -80,10 +79,7 @@ class JointGroup:
             raise MotionError(f"{name}: a joint group needs at least one joint")
         for what, value in (("tolerance", tolerance), ("settle_tolerance", settle_tolerance),
                             ("speed", speed)):
-            # a comparison first: float() of an int beyond float64 raises OverflowError
-            if isinstance(value, bool) or not isinstance(value, int | float) \
-                    or not 0 < value <= sys.float_info.max:
-                raise MotionError(f"{name}: {what} = {value!r:.40}: must be a positive number")
+            check_positive(f"{name}: {what}", value)
         self.name = name
         self.joints = list(joints)
         self.sup = supervision or Supervision()

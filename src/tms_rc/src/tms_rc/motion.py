@@ -73,11 +73,16 @@ class BaseLimits:
     def check(self) -> BaseLimits:
         """Self, or MotionError naming the first field that is not a positive finite number."""
         for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            # a comparison, not math.isfinite (OverflowError for an int beyond float64)
-            if not (isinstance(value, int | float) and 0 < value <= sys.float_info.max):
-                raise MotionError(f"base limit {name} = {value!r}: must be a positive number")
+            check_positive(f"base limit {name}", getattr(self, name))
         return self
+
+
+def check_positive(what: str, value: object) -> None:
+    """MotionError naming ``what`` unless ``value`` is a positive finite number (not a bool)."""
+    # a comparison, not math.isfinite (OverflowError for an int beyond float64)
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not 0 < value <= sys.float_info.max:
+        raise MotionError(f"{what} = {value!r:.40}: must be a positive number")
 
 
 @dataclass(frozen=True)
