@@ -149,12 +149,6 @@ def drop_params_since(uri: str, before: set[str] | None) -> list[str]:
     return dropped
 
 
-def drop_new_params(rospy_node, before: set[str]) -> list[str]:
-    """:func:`drop_params_since` on this process's master, ``before`` from
-    ``rospy_node.get_param_names()``."""
-    return drop_params_since(os.environ["ROS_MASTER_URI"], before)
-
-
 def rosrun(pkg: str, exe: str, *args: str, name: str | None = None, params: dict | None = None,
            log: Path | None = None) -> subprocess.Popen:
     """Start ``rosrun pkg exe`` in its own process group; private params as _name:=value.

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosutil import WS, drop_new_params, stop_process, wait_for
+from rosutil import WS, stop_process, wait_for
 from tms_system import StatusLog, request
 
 from tms_bringup import recorder_node
@@ -139,7 +139,6 @@ def launched(rospy_node, tmp_path_factory):
     from tms_bringup.bringup import READY_SENSED, wait_for_sensed, wait_for_services
 
     tmp = tmp_path_factory.mktemp("launched")
-    params_before = set(rospy_node.get_param_names())
     bags, log_path = tmp / "bags", tmp / "roslaunch.log"
     cmd = ["roslaunch", "tms_bringup", "tms_sim.launch", "scenario:=smartpal_fetch",
            "realtime:=false", "max_rtf:=4", f"bag_dir:={bags}", f"db_path:={tmp / 'db.sqlite'}",
@@ -175,7 +174,6 @@ def launched(rospy_node, tmp_path_factory):
         if status is not None:
             status.close()
         stop_process(proc, timeout=60)
-        drop_new_params(rospy_node, params_before)
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ import time
 
 import pytest
 from figures import count
-from rosutil import drop_new_params, wait_for
+from rosutil import wait_for
 from tms_system import StatusLog, TmsSystem
 
 N = 20
@@ -264,7 +264,6 @@ def fleet(rospy_node, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fleet")
     # the fleet launch leaves its nodes' parameters on the session's shared master (a scenario
     # for tms_rp, subjects for tms_ss_vicon ...): later bringups of the room must not see them
-    params_before = set(rospy_node.get_param_names())
     system = TmsSystem(tmp, "--launch", "tms_fleet.launch", "--no-record",
                        "scenario:=fleet_20", "realtime:=false").start(timeout=60)
     names = {FIRST_ID + i: f"base_{i + 1:02d}" for i in range(N)}
@@ -294,9 +293,8 @@ def fleet(rospy_node, tmp_path_factory):
         if watch is not None:
             watch.close()
         system.stop()
-        # whole node namespaces: a dict the launch replaced (tms_ss_vicon's subjects) must not
-        # be left empty for the next launch, which sets its own
-        drop_new_params(rospy_node, params_before)  # and /use_sim_time
+        # the parameters the launch left (whole node namespaces, /use_sim_time) are dropped at
+        # the module's end by conftest's fixture
 
 
 class Requests:

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
-from rosutil import drop_new_params, forget_stale, stop_process, wait_for
+from rosutil import forget_stale, stop_process, wait_for
 from tms_system import StatusLog, request
 
 KXP, CHIPSTAR, USER, SMALL_TABLE = 2006, 7001, 1001, 6003
@@ -66,7 +66,6 @@ def test_relaunch_then_fetch_succeeds_and_no_row_places_the_chipstar_twice(rospy
     from tms_db.client import DbClient, JournalClient
 
     master = rosgraph.Master("/relaunch_test")
-    params_before = set(rospy_node.get_param_names())
     db_file = tmp_path / "tms_db.sqlite"
     logs = [tmp_path / "launch1.log", tmp_path / "launch2.log"]
     proc = launch(tmp_path, db_file, logs[0])
@@ -121,4 +120,3 @@ def test_relaunch_then_fetch_succeeds_and_no_row_places_the_chipstar_twice(rospy
         if status is not None:
             status.close()
         stop_process(proc, timeout=45)
-        drop_new_params(rospy_node, params_before)
