@@ -64,13 +64,9 @@ def wait_bound(value: object, what: str = "timeout") -> float:
     return seconds
 
 
-def _number(value: object, what: str) -> float:
-    return real(value, what, "a number of seconds")
-
-
 def is_sim_stamp(stamp: float) -> bool:
     """Whether a ROS stamp (s) is sim time rather than wall-clock time (see SIM_STAMP_LIMIT)."""
-    return 0.0 < _number(stamp, "stamp") < SIM_STAMP_LIMIT
+    return 0.0 < real(stamp, "stamp", "a number of seconds") < SIM_STAMP_LIMIT
 
 
 def _known(value: float) -> bool:
@@ -86,7 +82,7 @@ def seconds(value: float, clock: str, digits: int | None = 1) -> str:
         raise TypeError(f"digits: a whole number or None, not {type(digits).__name__}")
     if digits is not None and not 0 <= digits <= 9:
         raise ValueError(f"digits {digits}: give 0..9")
-    number = _number(value, "duration")
+    number = real(value, "duration", "a number of seconds")
     if not _known(number):
         return "-"
     return f"{number:g} s {clock}" if digits is None else f"{number:.{digits}f} s {clock}"
@@ -98,7 +94,8 @@ def span(ros_seconds: float, wall_seconds: float, sim: bool, digits: int = 1) ->
     An unknown wall figure (NaN: e.g. a bag from before it was published) is left out."""
     if not isinstance(sim, bool):
         raise TypeError(f"sim: True or False, not {type(sim).__name__}")
-    ros, wall = _number(ros_seconds, "ros_seconds"), _number(wall_seconds, "wall_seconds")
+    ros = real(ros_seconds, "ros_seconds", "a number of seconds")
+    wall = real(wall_seconds, "wall_seconds", "a number of seconds")
     if not sim:
         return seconds(wall if _known(wall) else ros, WALL, digits)
     text = seconds(ros, SIM, digits)
