@@ -268,6 +268,13 @@ class RosReporter:
                  keep_ended: int = status_memory.DEFAULT_KEEP_ENDED) -> None:
         self.sim_time = sim_time  # ROS time is the simulator's: durations say "sim"
         self.memory = status_memory.StatusMemory(keep_ended)
+        # Everything LateSubscriber uses exists before the status topic does: a subscriber
+        # already waiting (rostopic echo, a recorder) connects the moment it is advertised, and
+        # an exception in peer_subscribe makes rospy drop that connection for good.
+        self.out = OrderedPublisher()
+        self._progress: dict[int, tuple[int, int]] = {}
+        self._candidates: dict[int, list[RobotCandidate]] = {}  # made once a run
+        self._lock = threading.Lock()
         # Synchronous publishers: OrderedPublisher's thread is the queue, so rospy's own
         # queue thread (and its hand-over) would only add a second hop.
         with warnings.catch_warnings():
@@ -280,10 +287,6 @@ class RosReporter:
             # services are not recordable: each ts_req call goes out as an event for rosbag
             self.request_pub = rospy.Publisher("tms_ts/request_event", TsRequestEvent,
                                                queue_size=None)
-        self.out = OrderedPublisher()
-        self._progress: dict[int, tuple[int, int]] = {}
-        self._candidates: dict[int, list[RobotCandidate]] = {}  # made once a run
-        self._lock = threading.Lock()
 
     def status(self, run: Run, state: str, active: list[str], done: int, total: int,
                message: str, at: tuple[float, float] | None = None) -> None:
