@@ -27,6 +27,7 @@ def wrap(a):
 
 
 SUBJECTS = {"smartpal5_1": 2002, "kxp": 2006, "wagon": 6019, "person_1": 1001}
+ODOM_SUBJECTS = (2002, 2006)  # tms_ss_vicon's default ~odom_subjects
 
 
 class Topics:
@@ -126,9 +127,14 @@ def system(request, rospy_node, tmp_path_factory):
         topics = Topics(rospy_node)
         db = DbClient("tms_db_reader", timeout=5.0)
         try:
-            wait_for(lambda: db.current(2002, sensor=3001) and db.current(7001, sensor=3002)
+            # every source connected: each subscription of tms_ss_vicon is made on its own (a
+            # simulator running flat out may accept one a second after another), so one
+            # robot's odometry in the DB says nothing of the other's
+            wait_for(lambda: all(db.current(i, sensor=3001) for i in SUBJECTS.values())
+                     and all(db.current(i, sensor=3003) for i in ODOM_SUBJECTS)
+                     and db.current(7001, sensor=3002)
                      and len(topics.poses) == len(SUBJECTS) and topics.objects, START_TIMEOUT,
-                     what="first VICON and cabinet records in the DB")
+                     what="first VICON, odometry and cabinet records in the DB")
         except TimeoutError:
             raise AssertionError(f"no tms_ss records in the DB:\n{logs()}") from None
         finally:
