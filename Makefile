@@ -34,8 +34,12 @@ devel/.tms_built: $(SRC_FILES) catkin_config/cmake_args $(STAMPS)/apt
 	@rm -f build.log
 	@touch $@
 
+# each worker process runs whole modules (their fixtures are module-scoped) against a roscore of
+# its own; TEST_WORKERS=1 runs the suite in one process, in file order
+TEST_WORKERS ?= 2
+
 test: setup
-	$(ENV) python -m pytest tests -p no:cacheprovider -q
+	$(ENV) python -m pytest tests -p no:cacheprovider -q $(if $(filter 1,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 bench: setup
 	$(ENV) python tests/bench/bench_ts.py

@@ -1,4 +1,5 @@
-"""Shared fixtures. Each pytest session runs its own ROS master on a free port."""
+"""Shared fixtures. Each pytest session (each worker of `make test`) runs its own ROS master on a
+free port."""
 from __future__ import annotations
 
 import os

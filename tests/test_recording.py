@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import random
 import signal
 import time
 import xmlrpc.client
@@ -116,11 +117,14 @@ def test_recorder_rejects_bad_arguments(kwargs, what):
     assert what in str(err.value)
 
 
+_NOISE = random.Random(20000).randbytes(20000)  # the same on every run and in every worker
+
+
 @pytest.mark.parametrize("head, why", [
     (b"", "not a ROS bag (it is empty)"),
-    (os.urandom(20000), "not a ROS bag (it does not start with '#ROSBAG V2.0')"),
-    (b"#ROSBAG V2.0\n" + os.urandom(20000), "no chunk rosbag reindex could read"),
-])
+    (_NOISE, "not a ROS bag (it does not start with '#ROSBAG V2.0')"),
+    (b"#ROSBAG V2.0\n" + _NOISE, "no chunk rosbag reindex could read"),
+], ids=["empty", "noise", "header_then_noise"])
 def test_garbage_active_is_reported_and_kept(tmp_path, head, why):
     (tmp_path / "sub").mkdir()
     bad = tmp_path / "sub" / "20261212-214500_junk.bag.active"
