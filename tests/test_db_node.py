@@ -439,7 +439,11 @@ def test_a_signalled_node_stores_journal_writes_for_its_grace_then_exits(rospy_n
         stop_process(proc)
     text = log.read_text(errors="replace")
     took, _, _, writes = text.split("shutting down after a ", 1)[1].split()[:4]
-    assert float(took) >= 2.0 and int(writes.lstrip("(")) >= stored_after >= 1, text[-2000:]
+    # the log counts the writes that ended within the grace; at its bound one may still be in
+    # progress: it is served and stored all the same, but ends just after the count was taken
+    ended = int(writes.lstrip("("))
+    assert float(took) >= 2.0 and stored_after >= 1, text[-2000:]
+    assert stored_after - 1 <= ended <= stored_after, text[-2000:]
     con = sqlite3.connect(db)
     try:
         n = con.execute("SELECT COUNT(*) FROM run_events WHERE event = 'tick'").fetchone()[0]
