@@ -262,8 +262,6 @@ def write_tasks(rospy, tasks: dict[int, str], timeout: float = 20.0) -> None:
 @pytest.fixture(scope="module")
 def fleet(rospy_node, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fleet")
-    # the fleet launch leaves its nodes' parameters on the session's shared master (a scenario
-    # for tms_rp, subjects for tms_ss_vicon ...): later bringups of the room must not see them
     system = TmsSystem(tmp, "--launch", "tms_fleet.launch", "--no-record",
                        "scenario:=fleet_20", "realtime:=false").start(timeout=60)
     names = {FIRST_ID + i: f"base_{i + 1:02d}" for i in range(N)}

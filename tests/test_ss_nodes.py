@@ -17,6 +17,7 @@ import pytest
 from rosutil import rosrun, stop_process, wait_for
 
 from tms_db.client import DbClient
+from tms_ss.vicon import DEFAULT_ODOM_SUBJECTS, DEFAULT_SUBJECTS
 
 HERE = Path(__file__).resolve().parent
 START_TIMEOUT = 30.0
@@ -26,8 +27,8 @@ def wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-SUBJECTS = {"smartpal5_1": 2002, "kxp": 2006, "wagon": 6019, "person_1": 1001}
-ODOM_SUBJECTS = (2002, 2006)  # tms_ss_vicon's default ~odom_subjects
+SUBJECTS = DEFAULT_SUBJECTS  # tms_ss_vicon's defaults: the nodes here run with them
+ODOM_SUBJECTS = tuple(DEFAULT_ODOM_SUBJECTS.values())
 
 
 class Topics:
